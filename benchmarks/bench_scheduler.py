@@ -7,7 +7,7 @@ run and has budget enough never to run out, so every step is a robot process ste
 clock (a timeout, the teacher judging the move, and now and then an intervention), recorded
 through the recorder. Target: scheduled >= 1/3 of bare.
 
-Usage: python benchmarks/bench_scheduler.py [--problems 2000] [--repeats 3]
+Usage: python benchmarks/bench_scheduler.py [--problems 2000] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -57,23 +57,31 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", type=int, default=2000)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     bare(20, args.seed)  # load the compile cache outside the timing
     scheduled(20, args.seed)
-    best_bare = max(s / t for s, t in (bare(args.problems, args.seed)
-                                       for _ in range(args.repeats)))
-    runs = [scheduled(args.problems, args.seed) for _ in range(args.repeats)]
-    best_scheduled = max(s / t for s, t, _ in runs)
-    quiet = max(s / t for s, t, _ in (scheduled(args.problems, args.seed, judging=False)
-                                     for _ in range(args.repeats)))
-    print(f"Woods2, N = 800, {args.problems} problems, best of {args.repeats}:")
-    print(f"  bare step API loop                                   {best_bare:10,.0f} steps/s")
-    print(f"  scheduled, simulated human in anytime teaching       {best_scheduled:10,.0f} "
-          f"steps/s  ({runs[0][2]} interventions)")
-    print(f"  scheduled, a teacher who never steps in              {quiet:10,.0f} steps/s")
-    print(f"  scheduled (simulated human) / bare: {best_scheduled / best_bare:.2f}   "
-          f"(target: >= 0.33); without interventions: {quiet / best_bare:.2f}")
+    scheduled(20, args.seed, judging=False)
+    # The three are measured in turn, round after round, so that a slower spell of a shared
+    # machine lowers all of them alike instead of one: the ratios are those of each round.
+    rounds = []
+    for _ in range(args.repeats):
+        steps, seconds = bare(args.problems, args.seed)
+        judged = scheduled(args.problems, args.seed)
+        quiet = scheduled(args.problems, args.seed, judging=False)
+        rounds.append((steps / seconds, judged[0] / judged[1], quiet[0] / quiet[1], judged[2]))
+    bare_rate, judged_rate, quiet_rate, interventions = (np.array(column)
+                                                         for column in zip(*rounds))
+    ratio, quiet_ratio = judged_rate / bare_rate, quiet_rate / bare_rate
+    print(f"Woods2, N = 800, {args.problems} problems, {args.repeats} rounds (best):")
+    print(f"  bare step API loop                                   {bare_rate.max():10,.0f} steps/s")
+    print(f"  scheduled, simulated human in anytime teaching       {judged_rate.max():10,.0f} "
+          f"steps/s  ({interventions[0]} interventions)")
+    print(f"  scheduled, a teacher who never steps in              {quiet_rate.max():10,.0f} steps/s")
+    print(f"  scheduled (simulated human) / bare, per round: median {np.median(ratio):.2f}, "
+          f"range {ratio.min():.2f}-{ratio.max():.2f}   (target: >= 0.33)")
+    print(f"  without interventions: median {np.median(quiet_ratio):.2f}, "
+          f"range {quiet_ratio.min():.2f}-{quiet_ratio.max():.2f}")
 
 
 if __name__ == "__main__":

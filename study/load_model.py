@@ -49,6 +49,9 @@ class TeacherState(enum.Enum):
     TEACHING = "teaching"  #: operating the robot
 
 
+_STATE_VALUE = {state: state.value for state in TeacherState}
+
+
 @dataclass(frozen=True, kw_only=True, slots=True)
 class ClockConfig:
     """The session clock: how long things take, in simulated seconds."""
@@ -96,8 +99,8 @@ class _Request:
     reason: str = "unnoticed"
 
 
-@dataclass(frozen=True, slots=True)
-class _Intervention:
+@dataclass(slots=True)  # (not frozen: a frozen dataclass is slower to make, and one is made
+class _Intervention:      # for every intervention)
     """An anytime intervention, carried by the interrupt."""
 
     seen: float
@@ -322,8 +325,9 @@ class ScheduledSession:
         if state is not self.state:
             self.state = state
             self.tally.advance(self.env.now)
-            self.tally.state = state.value
-            self.recorder.emit("teacher_state", state=state.value)
+            value = _STATE_VALUE[state]  # (an enum's .value is a slow descriptor; hot path)
+            self.tally.state = value
+            self.recorder.emit("teacher_state", state=value)
 
     def _ready(self, on: bool) -> None:
         self.tally.advance(self.env.now)
@@ -404,11 +408,12 @@ class ScheduledSession:
                 yield from self._problem(trial - trials, "teach", Mode.TEACH, self._trial_step)
             self._leave("trials")
         for problem in range(self.problems):
-            mode = Mode.EXPLORE if problem % 2 == 0 else Mode.EXPLOIT
+            mode, phase = (Mode.EXPLORE, "explore") if problem % 2 == 0 else (Mode.EXPLOIT,
+                                                                              "exploit")
             if self.engaged and self.timing is Timing.PASSIVE:
-                yield from self._problem(problem, mode.name.lower(), mode, self._passive_step)
+                yield from self._problem(problem, phase, mode, self._passive_step)
             elif self.engaged and self.timing is Timing.ANYTIME:
-                yield from self._problem(problem, mode.name.lower(), mode, self._anytime_step)
+                yield from self._problem(problem, phase, mode, self._anytime_step)
             else:
                 yield from self.alone(problem, mode)
 
@@ -749,10 +754,9 @@ class ScheduledSession:
         if self.pending is not None:  # an intervention kept over a pause (see _held)
             return (yield from self._take_over(problem))
         cell = self.world.cell
-        observation = self.world.observation
         # Sensed without covering, as for every step a teacher may take over (docs/ics.md):
-        # the robot covers only once the move turns out to be its own.
-        self.learner.sense(observation, cover=False)
+        # the robot covers the same match set only once the move turns out to be its own.
+        self.learner.sense(self.world.observation, cover=False)
         action = self.learner.decide()
         # The hot path of anytime teaching: one plain timeout (no _wait generator).
         try:
@@ -760,7 +764,7 @@ class ScheduledSession:
         except simpy.Interrupt as interrupt:
             self.pending = interrupt.cause  # the teacher takes this step over
         else:
-            self.learner.sense(observation, cover=True)
+            self.learner.cover()
             self._last_move_s = self.env.now
             terminated, truncated = self._move(action)
             if not (terminated or truncated):  # a move that ended its problem is not judged

@@ -304,19 +304,30 @@ def test_a_request_open_when_the_teachers_time_runs_out_is_missed_as_gone(one_ce
 
 def test_an_intervention_whose_problem_ended_meanwhile_comes_to_nothing(tmp_path):
     # The teacher reacts so slowly that the robot finds the food (the problem ends) before
-    # the intervention lands: it is void, and the next problem is not taught.
+    # the intervention lands: one landing during the reset is void, and the next problem is
+    # not taught. Where a reaction lands depends on the drawn moves, so several seeds are run
+    # (at least one must land in a reset); every one accounts for each reaction it started.
     path = tmp_path / "corridor.txt"
     path.write_text(CORRIDOR)
-    grid = load_map(path)
     slow = dataclasses.replace(STEADY, rt_median_s=30.0)
-    built = build_session(condition(str(path), slow, timing=Timing.ANYTIME, budget=5), 0,
-                          run_seed=3, problems=30)
-    built.scheduler.run()
-    events = built.result().events.to_pandas()
-    void = events[(events["kind"] == "input") & (events["detail"] == "void")]
-    assert len(void) > 0
-    assert (events["kind"] == "intervention").sum() + len(void) == (
-        (events["kind"] == "teacher_state") & (events["state"] == "responding")).sum()
+    voids = 0
+    for seed in range(8):
+        built = build_session(condition(str(path), slow, timing=Timing.ANYTIME, budget=5), 0,
+                              run_seed=seed, problems=30)
+        built.scheduler.run()
+        events = built.result().events.to_pandas()
+        void = events[(events["kind"] == "input") & (events["detail"] == "void")]
+        voids += len(void)
+        for _, row in void.iterrows():  # nothing of the next problem is taught by it
+            after = events[events["seq"] > row["seq"]]
+            assert after.iloc[0]["kind"] in ("teacher_state", "teacher_gone")
+        states = events[events["kind"] == "teacher_state"]
+        reactions = (states["state"] == "responding").sum()
+        # a reaction still running when the teacher's time ran out comes to nothing unlogged
+        gone = events.loc[events["kind"] == "teacher_gone", "seq"].iloc[0]
+        cut = int(states[states["seq"] < gone].iloc[-1]["state"] == "responding")
+        assert (events["kind"] == "intervention").sum() + len(void) + cut == reactions, seed
+    assert voids > 0
 
 
 def test_without_a_teacher_there_is_no_load():

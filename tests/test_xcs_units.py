@@ -146,6 +146,68 @@ def test_covering_with_a_full_population_deletes_and_rematches():
     assert sorted(set(members["action"])) == [0, 1, 2, 3]
 
 
+def test_cover_fills_the_sensed_match_set_and_keeps_the_decision():
+    # Sensing without covering, then cover(): the step the anytime robot takes as its own.
+    learner = quiet_learner(condition_bits=4, theta_mna=4, n_actions=4)
+    learner.add_classifier("1###", 2, prediction=50.0)
+    learner.begin_problem(Mode.EXPLOIT)
+    learner.sense(STATE, cover=False)
+    assert learner.decide() == 2 and learner.matched_before_covering == 1
+    assert np.isnan(learner.prediction_array[[0, 1, 3]]).all()
+    assert learner.cover() == 3
+    members = learner.population().iloc[learner.match_set]
+    assert sorted(members["action"]) == [0, 1, 2, 3]
+    for condition in members["condition"]:
+        assert all(c in ("#", b) for c, b in zip(condition, format(STATE, "04b")))
+    assert learner.decide() == 2 and learner.covered == 3
+    assert learner.matched_before_covering == 1
+    assert learner.prediction_array.tolist() == [10.0, 10.0, 50.0, 10.0]  # recomputed
+    learner.act(2)
+    learner.reward(0.0, False)
+    assert learner.action_set.tolist() == [0]
+
+
+def test_cover_on_a_full_match_set_draws_nothing():
+    def learner_with_full_match_set():
+        learner = quiet_learner(condition_bits=4, theta_mna=2, n_actions=2)
+        learner.add_classifier("####", 0)
+        learner.add_classifier("1###", 1)
+        learner.begin_problem(Mode.EXPLORE)
+        learner.sense(STATE, cover=False)
+        return learner
+
+    covered, untouched = learner_with_full_match_set(), learner_with_full_match_set()
+    assert covered.cover() == 0 and covered.macro_size == 2
+    assert np.array_equal(covered._learn_rng, untouched._learn_rng)  # the generator's state
+    # the random stream is where it was: both learners go on alike
+    for learner in (covered, untouched):
+        learner.act(learner.decide())
+        learner.reward(0.0, True)
+        learner.end_problem()
+        learner.begin_problem(Mode.EXPLORE)
+        learner.sense(0b0101)  # matched by the first rule only: covers action 1
+    assert covered.population().equals(untouched.population())
+
+
+def test_cover_needs_a_step_sensed_without_covering():
+    learner = quiet_learner(condition_bits=4, theta_mna=4, n_actions=4)
+    learner.begin_problem(Mode.EXPLORE)
+    with pytest.raises(RuntimeError, match="cover\\(\\) needs a step sensed with cover=False"):
+        learner.cover()
+    learner.sense(STATE)  # covered already
+    with pytest.raises(RuntimeError, match="cover=False"):
+        learner.cover()
+    learner.sense(STATE, cover=False)
+    learner.act(0)
+    learner.reward(0.0, False)  # the population may have changed since the sensing
+    with pytest.raises(RuntimeError, match="not yet taught or rewarded"):
+        learner.cover()
+    learner.begin_problem(Mode.EVALUATE)
+    learner.sense(0b0001, cover=False)
+    size = learner.macro_size
+    assert learner.cover() == 0 and learner.macro_size == size  # evaluation never covers
+
+
 def test_covering_needs_room_for_theta_mna_actions():
     with pytest.raises(ConfigError, match=r"theta_mna: expected at most N \(4\), found 8"):
         XCSConfig(N=4, theta_mna=8)

@@ -91,7 +91,8 @@ TAUGHT_STEP = 21  # 1 when the current step is taught (set by rgc.teach, cleared
 REWRITTEN = 22  # classifiers whose action the last instruction rewrote
 TAUGHT_ADDED = 23  # 1 when the last instruction added a new taught rule
 N_TAUGHT = 24  # cumulative taught steps
-N_META = 25
+REPRESENTED = 25  # actions advocated in [M] (set with the prediction array)
+N_META = 26
 
 # --- fm (float64) -----------------------------------------------------------------------
 PREV_REWARD = 0
@@ -330,54 +331,80 @@ def prediction_array(pop_i, pop_f, meta, fm, par):
     # Fitness stays > 0 (f_i > 0, updates move it toward a positive share), so a zero sum
     # means no classifier advocates the action.
     best = -np.inf
+    represented = 0
     for a in range(n_actions):
         if fm[fs0 + a] > 0.0:
+            represented += 1
             fm[pa0 + a] /= fm[fs0 + a]
             if fm[pa0 + a] > best:
                 best = fm[pa0 + a]
         else:
             fm[pa0 + a] = np.nan
     fm[MAX_PA] = best if best > -np.inf else 0.0
+    meta[REPRESENTED] = represented
+
+
+@compiled
+def cover_match_set(pop_i, pop_f, meta, par, rng):
+    """Cover the formed [M] (of ``meta[STATE]``) while it holds fewer than theta_mna actions.
+
+    Butz & Wilson, the covering loop of GENERATE MATCH SET: each covering classifier is added,
+    the population is trimmed to N, and [M] is formed again (the deletion may have hit a
+    member). Returns how many classifiers were made; the prediction array is the caller's.
+    """
+    state = meta[STATE]
+    m = meta[LEN_M]
+    n_actions = np.int64(par[P_N_ACTIONS])
+    theta_mna = min(np.int64(par[P_THETA_MNA]), n_actions)
+    covered = 0
+    while True:
+        present = 0
+        for j in range(m):
+            present |= 1 << pop_i[ACTION, pop_i[SET_M, j]]
+        n_present = popcount(present)
+        if n_present >= theta_mna:
+            break
+        pick = below(rng, n_actions - n_present)
+        action = 0
+        for a in range(n_actions):
+            if not present & (1 << a):
+                if pick == 0:
+                    action = a
+                    break
+                pick -= 1
+        care = random_care(rng, np.int64(par[P_N_BITS]), par[P_HASH])
+        add_classifier(pop_i, pop_f, meta, care, state & care, action, par[P_PI],
+                       par[P_EPSI], par[P_FI], 1.0, meta[TIME], ORIGIN_NONE)
+        covered += 1
+        delete_from_population(pop_i, pop_f, meta, par, rng)
+        m = match(pop_i, meta, state)
+    meta[COVERED] = covered
+    meta[N_COVERED] += covered
+    return covered
 
 
 @compiled
 def generate_match_set(pop_i, pop_f, meta, fm, par, rng, state, allow_cover):
-    """[M] for ``state``, covering while it holds fewer than theta_mna actions, then the PA.
-
-    Butz & Wilson, GENERATE MATCH SET: each covering classifier is added, the population is
-    trimmed to N, and [M] is formed again (the deletion may have hit a member).
-    """
+    """[M] for ``state``, covered (with ``allow_cover``, see :func:`cover_match_set`), then the
+    prediction array."""
     meta[STATE] = state
-    m = match(pop_i, meta, state)
-    meta[MATCHED] = m
-    covered = 0
-    if allow_cover:
-        n_actions = np.int64(par[P_N_ACTIONS])
-        theta_mna = min(np.int64(par[P_THETA_MNA]), n_actions)
-        while True:
-            present = 0
-            for j in range(m):
-                present |= 1 << pop_i[ACTION, pop_i[SET_M, j]]
-            n_present = popcount(present)
-            if n_present >= theta_mna:
-                break
-            pick = below(rng, n_actions - n_present)
-            action = 0
-            for a in range(n_actions):
-                if not present & (1 << a):
-                    if pick == 0:
-                        action = a
-                        break
-                    pick -= 1
-            care = random_care(rng, np.int64(par[P_N_BITS]), par[P_HASH])
-            add_classifier(pop_i, pop_f, meta, care, state & care, action, par[P_PI],
-                           par[P_EPSI], par[P_FI], 1.0, meta[TIME], ORIGIN_NONE)
-            covered += 1
-            delete_from_population(pop_i, pop_f, meta, par, rng)
-            m = match(pop_i, meta, state)
-    meta[COVERED] = covered
-    meta[N_COVERED] += covered
+    meta[MATCHED] = match(pop_i, meta, state)
+    meta[COVERED] = 0
+    covered = cover_match_set(pop_i, pop_f, meta, par, rng) if allow_cover else 0
     prediction_array(pop_i, pop_f, meta, fm, par)
+    return covered
+
+
+@compiled
+def cover_sensed(pop_i, pop_f, meta, fm, par, rng):
+    """Cover the [M] that a step sensed without covering, keeping the decision made from it.
+
+    The step stays the one sensed: no new match, no new action selection, so no random draws
+    but covering's. The prediction array is recomputed only when covering added classifiers.
+    """
+    covered = cover_match_set(pop_i, pop_f, meta, par, rng)
+    if covered:
+        prediction_array(pop_i, pop_f, meta, fm, par)
     return covered
 
 

@@ -161,12 +161,15 @@ class XCS:
         self._mode = Mode.EXPLORE
         self._allow_cover = True
         self._decision = -1
+        self._coverable = False  # see cover()
+        self._theta_mna = min(self.config.theta_mna, n_actions)
 
     # --- the step API -----------------------------------------------------------------
 
     def begin_problem(self, mode: Mode) -> None:
         """Start a problem: forget the previous action set, reset the error accumulators."""
         K.begin_problem(self._meta, self._fm, int(mode))
+        self._coverable = False
         self._mode = mode
         self._rng = self._evaluate_rng if mode == Mode.EVALUATE else self._learn_rng
         self._allow_cover = self._covers(mode)
@@ -190,6 +193,26 @@ class XCS:
         allow = self._allow_cover if cover is None else cover and self._mode != Mode.EVALUATE
         self._decision = K.sense(self._pop_i, self._pop_f, self._meta, self._fm, self._par,
                                  self._rng, observation, allow)
+        self._coverable = not allow
+
+    def cover(self) -> int:
+        """Cover the match set of the last ``sense(cover=False)``, keeping its decision.
+
+        For a step whose owner is known only after the decision: the anytime-teaching robot
+        decides without covering (a step the teacher takes over must not cover), and covers
+        once the move turns out to be its own. Unlike sensing again, this neither re-matches
+        nor re-decides, so the only random draws are covering's. Nothing may change the
+        population in between (no teach or reward). Returns the number of covering
+        classifiers (none when evaluating).
+        """
+        if not self._coverable:
+            raise RuntimeError("cover() needs a step sensed with cover=False and not yet "
+                               "taught or rewarded")
+        self._coverable = False
+        if self._mode == Mode.EVALUATE or self._meta[K.REPRESENTED] >= self._theta_mna:
+            return 0  # (what the kernel would find, without calling it: the hot path)
+        return int(K.cover_sensed(self._pop_i, self._pop_f, self._meta, self._fm, self._par,
+                                  self._rng))
 
     def decide(self) -> int:
         """The learner's action for the sensed state, by the mode's action selection."""
@@ -207,6 +230,7 @@ class XCS:
             raise ValueError("teach() in an evaluation problem: evaluation never alters the "
                              "population; begin the problem in another mode")
         self._check_action(action)
+        self._coverable = False
         return bool(rgc.teach(self._pop_i, self._pop_f, self._meta, self._fm, self._par,
                               self._rng, action))
 
@@ -223,6 +247,7 @@ class XCS:
 
     def reward(self, reward: float, terminal: bool) -> None:
         """Reinforce after the executed action earned ``reward`` (updates and GA by mode)."""
+        self._coverable = False
         K.reinforce(self._pop_i, self._pop_f, self._meta, self._fm, self._par, self._rng,
                     reward, terminal)
 
@@ -245,6 +270,7 @@ class XCS:
         self._mode = mode
         self._rng = self._evaluate_rng if mode == Mode.EVALUATE else self._learn_rng
         self._allow_cover = self._covers(mode)
+        self._coverable = False
         trace = trace if trace is not None else self._no_trace
         steps, cell = K.run_problem(self._pop_i, self._pop_f, self._meta, self._fm, self._par,
                                     self._rng, tables.sensors, tables.moves, tables.food, start,
@@ -395,6 +421,7 @@ class XCS:
         rule that is already there (raise that one's numerosity instead).
         """
         self._check_action(action)
+        self._coverable = False  # [M] would miss the new rule
         if numerosity < 1:
             raise ValueError(f"numerosity must be at least 1, got {numerosity}")
         if self.macro_size >= self.config.N:
@@ -422,6 +449,7 @@ class XCS:
 
     def trim(self) -> None:
         """Delete by vote until the population holds at most N microclassifiers."""
+        self._coverable = False
         K.delete_from_population(self._pop_i, self._pop_f, self._meta, self._par, self._rng)
 
     def deletion_votes(self) -> np.ndarray:

@@ -237,10 +237,12 @@ class Recorder:
             raise ValueError(f"event '{kind}' has unknown field(s) {unknown}; known: "
                              f"{', '.join(EVENT_FIELDS)}")
         event = fields  # the keyword dict is this call's own: stamp it in place
-        event["session"] = self.session
+        # (the session, the same in every row, and a simulated session's NaN wall time are
+        # filled in when the batch is made)
         event["seq"] = self._seq
         event["sim_time"] = float(self.now())
-        event["wall_time"] = time.time() if self.live else math.nan
+        if self.live:
+            event["wall_time"] = time.time()
         event["step"] = self.step
         event["problem"] = self.problem
         event["kind"] = kind
@@ -249,7 +251,7 @@ class Recorder:
         if kind in FLUSH_AFTER:
             if self.defer:
                 self._due = True
-            else:
+            elif self.flush_interval_s != math.inf:  # (an in-memory session flushes at its end)
                 self.flush()
 
     def trace(self, trace, *, start_s: float, step_s: float) -> None:
@@ -273,7 +275,7 @@ class Recorder:
         if not self.full:
             return
         self._rows.append({
-            "session": self.session, "seq": self._seq, "sim_time": float(self.now()),
+            "seq": self._seq, "sim_time": float(self.now()),
             "wall_time": time.time() if self.live else math.nan, "step": self.step,
             "problem": self.problem, "kind": "step", "cell": cell, "observation": observation,
             "action": action, "who": who, "reward": reward, "moved_to": moved_to,
@@ -309,7 +311,10 @@ class Recorder:
         if self._rows:
             # Column by column: pyarrow's from_pylist is some 20x slower on these wide rows.
             rows = self._rows
-            columns = {name: [row.get(name) for row in rows] for name in EVENT_SCHEMA.names}
+            columns = {name: [row.get(name) for row in rows] for name in EVENT_SCHEMA.names
+                       if name not in ("session", "wall_time")}
+            columns["session"] = [self.session] * len(rows)
+            columns["wall_time"] = [row.get("wall_time", math.nan) for row in rows]
             parts.append(pa.RecordBatch.from_pydict(columns, schema=EVENT_SCHEMA))
         if self._step_chunks:
             parts.append(_TraceChunk.batch(self._step_chunks).to_batch(self.session))
