@@ -188,7 +188,8 @@ class XCS:
         ``cover`` overrides the mode's covering (none when evaluating; on teaching trials as
         ``ICSConfig.cover_on_taught_steps``; else on). Sensing again without covering first
         and then with it is how a caller looks at the uncovered match set (the passive-teaching
-        trigger) before letting the learner cover.
+        trigger) before letting the learner cover; :meth:`cover` instead covers the sensed match
+        set and keeps the decision made from it.
         """
         allow = self._allow_cover if cover is None else cover and self._mode != Mode.EVALUATE
         self._decision = K.sense(self._pop_i, self._pop_f, self._meta, self._fm, self._par,
