@@ -153,7 +153,9 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_result(cluster, refer
     # The client runs as the `study` command, finding the cluster through the environment; it
     # is stopped with Ctrl-C (SIGINT) once two sessions have landed, then run again.
     protocol_file = tmp_path / "small.toml"
-    protocol = small_protocol(experiments=6, problems=8000)  # 12 sessions of ~0.5 s
+    # 12 sessions of 1-2 s: after two have landed, several seconds of work remain for the
+    # interrupt to land in, even on a busy machine
+    protocol = small_protocol(experiments=6, problems=20000)
     protocol_file.write_text(dump_protocol(protocol))
     expected = run_protocol(protocol, out=tmp_path / "ref", progress=False).folder
     folder = tmp_path / "run"
@@ -167,6 +169,7 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_result(cluster, refer
         if len(list((folder / "sessions").glob("*__0??.parquet"))) >= 2:
             break
         time.sleep(0.01)
+    assert first.poll() is None, "the sweep finished before it could be interrupted"
     first.send_signal(signal.SIGINT)
     _, stderr = first.communicate(timeout=60)
     assert first.returncode == 130, stderr
