@@ -16,7 +16,9 @@ import concurrent.futures as cf
 import logging
 import multiprocessing
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
@@ -164,7 +166,7 @@ def _dask(spec: BackendSpec) -> Iterator[Backend]:
                                  f"there ({exc}); start one with 'dask scheduler', or check "
                                  f"the address ({SCHEDULER_ADDRESS_ENV} if set)") from None
             name = f"Dask cluster at {spec.cluster}"
-        with client:
+        with client, _quiet_dask_on_interrupt():
             _check_workers(client, spec.cluster)
             slots = _DaskSlots(client)
             try:
@@ -184,6 +186,31 @@ def _quiet_dask() -> None:
     tornado's logger, from its own thread), which would bury that message."""
     for name in ("distributed", "tornado", "asyncio"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+@contextmanager
+def _quiet_dask_on_interrupt() -> Iterator[None]:
+    """Quiet Dask's loggers as Ctrl-C arrives, before the interrupt unwinds the sweep.
+
+    The KeyboardInterrupt cancels the client's pending calls on its way out, and Dask's event
+    loop thread logs the streams closed by that at once - before the sweep's own handler (see
+    :func:`_quiet_dask`) could quiet it. A SIGINT handler quiets first, then raises as Python
+    would. Only the default handler is replaced, and only from the main thread.
+    """
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        yield
+        return
+
+    def interrupted(signum, frame):
+        _quiet_dask()
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, interrupted)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 class _DaskSlots:

@@ -153,17 +153,22 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_result(cluster, refer
     # The client runs as the `study` command, finding the cluster through the environment; it
     # is stopped with Ctrl-C (SIGINT) once two sessions have landed, then run again.
     protocol_file = tmp_path / "small.toml"
-    # 12 sessions of 1-2 s: after two have landed, several seconds of work remain for the
-    # interrupt to land in, even on a busy machine
-    protocol = small_protocol(experiments=6, problems=20000)
+    protocol = small_protocol(experiments=6, problems=8000)  # 12 sessions of ~1 s
     protocol_file.write_text(dump_protocol(protocol))
     expected = run_protocol(protocol, out=tmp_path / "ref", progress=False).folder
     folder = tmp_path / "run"
     command = [sys.executable, "-m", "study", "run", str(protocol_file), "--run-dir",
                str(folder), "--no-analyze", "--quiet"]
     env = {**os.environ, "DASK_SCHEDULER_ADDRESS": cluster}
-    first = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True)
+    # A test run started in the background of a script inherits SIGINT ignored, and so would
+    # the command (Python leaves an ignored SIGINT ignored). Caught here, it is reset to the
+    # default in the command at exec, as for a command typed at a terminal.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        first = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         if len(list((folder / "sessions").glob("*__0??.parquet"))) >= 2:
@@ -171,8 +176,8 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_result(cluster, refer
         time.sleep(0.01)
     assert first.poll() is None, "the sweep finished before it could be interrupted"
     first.send_signal(signal.SIGINT)
-    _, stderr = first.communicate(timeout=60)
-    assert first.returncode == 130, stderr
+    stdout, stderr = first.communicate(timeout=60)
+    assert first.returncode == 130, (stdout, stderr)
     assert f"--run-dir {folder}" in stderr and "Traceback" not in stderr
     status = sweep_status(folder)
     assert status.status == "interrupted" and 2 <= status.done < 12
