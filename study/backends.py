@@ -166,7 +166,7 @@ def _dask(spec: BackendSpec) -> Iterator[Backend]:
                                  f"there ({exc}); start one with 'dask scheduler', or check "
                                  f"the address ({SCHEDULER_ADDRESS_ENV} if set)") from None
             name = f"Dask cluster at {spec.cluster}"
-        with client, _quiet_dask_on_interrupt():
+        with _quiet_dask_on_interrupt(), client:  # (the handler also covers the close)
             _check_workers(client, spec.cluster)
             slots = _DaskSlots(client)
             try:

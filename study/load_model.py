@@ -752,6 +752,9 @@ class ScheduledSession:
 
     def _anytime_step(self, problem: int):
         if self.pending is not None:  # an intervention kept over a pause (see _held)
+            # it acts on the cell the robot is in now: sensed afresh (the last sensing was
+            # the step before the pause, since rewarded)
+            self.learner.sense(self.world.observation, cover=False)
             return (yield from self._take_over(problem))
         cell = self.world.cell
         # Sensed without covering, as for every step a teacher may take over (docs/ics.md):
@@ -810,10 +813,12 @@ class ScheduledSession:
         reacted.callbacks.append(self._intervene)
 
     def _intervene(self, reacted: simpy.Event) -> None:
+        if not self.present:
+            return  # the teacher's time ran out while reacting: nothing comes of it
         if self._resetting:
             # The problem of the wrong move is over: nothing is left to correct.
             self.recorder.emit("input", action=None, detail="void")
-            self._busy(TeacherState.WAITING if self.present else None)
+            self._busy(TeacherState.WAITING)
         elif self.engaged and self.robot is not None and self.robot.is_alive:
             self.robot.interrupt(reacted.value)
         else:

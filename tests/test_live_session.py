@@ -22,6 +22,7 @@ import pygame
 import pytest
 import simpy
 
+from study.ics import kernels as K
 from study.live.app import FRAME_S, STALL_S, LiveSession, run_live
 from study.protocol import parse_protocol
 from study.recording import read_events
@@ -138,6 +139,15 @@ def test_a_pause_stops_the_patience_of_an_open_request():
 def test_an_intervention_that_meets_the_robot_paused_is_taken_after_the_pause():
     built, teacher = live_scheduler(ANYTIME)
     scheduler, env = built.scheduler, built.scheduler.env
+    learner, world = scheduler.learner, scheduler.world
+    taught_on = []  # (the state the learner had sensed, the robot's observation) at teach()
+    teach = learner.teach
+
+    def recording_teach(action):
+        taught_on.append((int(learner._meta[K.STATE]), world.observation))
+        return teach(action)
+
+    learner.teach = recording_teach
     env.run(until=3.2)  # into the first problem (reset 0.5, steps of 1 s)
     scheduler.pause("key")
     env.run(until=6.0)  # the step under way ends: the robot holds
@@ -152,6 +162,9 @@ def test_an_intervention_that_meets_the_robot_paused_is_taken_after_the_pause():
     intervention = events[events["kind"] == "intervention"]
     assert intervention["action"].tolist() == [2]
     assert intervention["sim_time"].iloc[0] > held_at
+    # it teaches the state the robot is in after the pause, sensed afresh (not the step
+    # before the pause, long rewarded)
+    assert len(taught_on) == 1 and taught_on[0][0] == taught_on[0][1]
 
 
 def test_the_taught_counter_never_counts_a_problem_twice():

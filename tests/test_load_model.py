@@ -306,27 +306,33 @@ def test_an_intervention_whose_problem_ended_meanwhile_comes_to_nothing(tmp_path
     # The teacher reacts so slowly that the robot finds the food (the problem ends) before
     # the intervention lands: one landing during the reset is void, and the next problem is
     # not taught. Where a reaction lands depends on the drawn moves, so several seeds are run
-    # (at least one must land in a reset); every one accounts for each reaction it started.
+    # (at least one must land in a reset; in seeds 16 and 19 a reaction outlives the
+    # teacher's time); every one accounts for each reaction it started.
     path = tmp_path / "corridor.txt"
     path.write_text(CORRIDOR)
     slow = dataclasses.replace(STEADY, rt_median_s=30.0)
     voids = 0
-    for seed in range(8):
+    for seed in range(20):
         built = build_session(condition(str(path), slow, timing=Timing.ANYTIME, budget=5), 0,
                               run_seed=seed, problems=30)
         built.scheduler.run()
         events = built.result().events.to_pandas()
         void = events[(events["kind"] == "input") & (events["detail"] == "void")]
         voids += len(void)
-        for _, row in void.iterrows():  # nothing of the next problem is taught by it
-            after = events[events["seq"] > row["seq"]]
-            assert after.iloc[0]["kind"] in ("teacher_state", "teacher_gone")
         states = events[events["kind"] == "teacher_state"]
-        reactions = (states["state"] == "responding").sum()
-        # a reaction still running when the teacher's time ran out comes to nothing unlogged
+        responding = states.loc[states["state"] == "responding", "seq"]
+        interventions = events.loc[events["kind"] == "intervention", "seq"]
         gone = events.loc[events["kind"] == "teacher_gone", "seq"].iloc[0]
+        for seq in void["seq"]:
+            # nothing of the next problem is taught by it: a later intervention needs a
+            # reaction of its own, and a void comes only while the teacher is there
+            assert seq < gone
+            later = interventions[interventions > seq]
+            if len(later):
+                assert ((responding > seq) & (responding < later.iloc[0])).any(), seed
+        # a reaction still running when the teacher's time ran out comes to nothing, unlogged
         cut = int(states[states["seq"] < gone].iloc[-1]["state"] == "responding")
-        assert (events["kind"] == "intervention").sum() + len(void) + cut == reactions, seed
+        assert len(interventions) + len(void) + cut == len(responding), seed
     assert voids > 0
 
 

@@ -422,7 +422,6 @@ class XCS:
         rule that is already there (raise that one's numerosity instead).
         """
         self._check_action(action)
-        self._coverable = False  # [M] would miss the new rule
         if numerosity < 1:
             raise ValueError(f"numerosity must be at least 1, got {numerosity}")
         if self.macro_size >= self.config.N:
@@ -436,6 +435,7 @@ class XCS:
             raise ValueError(f"classifier {condition}:{action} is already in the population "
                              f"(index {same[0]})")
         cfg = self.config
+        self._coverable = False  # [M] would miss the new rule
         k = K.add_classifier(
             self._pop_i, self._pop_f, self._meta, care, value, action,
             cfg.p_i if prediction is None else prediction,

@@ -251,7 +251,7 @@ class Recorder:
         if kind in FLUSH_AFTER:
             if self.defer:
                 self._due = True
-            elif self.flush_interval_s != math.inf:  # (an in-memory session flushes at its end)
+            elif self.flush_interval_s != math.inf:  # (an infinite interval: flushed at the end)
                 self.flush()
 
     def trace(self, trace, *, start_s: float, step_s: float) -> None:
