@@ -49,9 +49,6 @@ class TeacherState(enum.Enum):
     TEACHING = "teaching"  #: operating the robot
 
 
-_STATE_VALUE = {state: state.value for state in TeacherState}
-
-
 @dataclass(frozen=True, kw_only=True, slots=True)
 class ClockConfig:
     """The session clock: how long things take, in simulated seconds."""
@@ -99,8 +96,8 @@ class _Request:
     reason: str = "unnoticed"
 
 
-@dataclass(slots=True)  # (not frozen: a frozen dataclass is slower to make, and one is made
-class _Intervention:      # for every intervention)
+@dataclass(frozen=True, slots=True)
+class _Intervention:
     """An anytime intervention, carried by the interrupt."""
 
     seen: float
@@ -325,7 +322,7 @@ class ScheduledSession:
         if state is not self.state:
             self.state = state
             self.tally.advance(self.env.now)
-            value = _STATE_VALUE[state]  # (an enum's .value is a slow descriptor; hot path)
+            value = state.value
             self.tally.state = value
             self.recorder.emit("teacher_state", state=value)
 
@@ -408,12 +405,11 @@ class ScheduledSession:
                 yield from self._problem(trial - trials, "teach", Mode.TEACH, self._trial_step)
             self._leave("trials")
         for problem in range(self.problems):
-            mode, phase = (Mode.EXPLORE, "explore") if problem % 2 == 0 else (Mode.EXPLOIT,
-                                                                              "exploit")
+            mode = Mode.EXPLORE if problem % 2 == 0 else Mode.EXPLOIT
             if self.engaged and self.timing is Timing.PASSIVE:
-                yield from self._problem(problem, phase, mode, self._passive_step)
+                yield from self._problem(problem, mode.name.lower(), mode, self._passive_step)
             elif self.engaged and self.timing is Timing.ANYTIME:
-                yield from self._problem(problem, phase, mode, self._anytime_step)
+                yield from self._problem(problem, mode.name.lower(), mode, self._anytime_step)
             else:
                 yield from self.alone(problem, mode)
 

@@ -274,12 +274,14 @@ class Recorder:
         """Record one step taken through the step API (``full`` detail only)."""
         if not self.full:
             return
-        self._rows.append({
-            "seq": self._seq, "sim_time": float(self.now()),
-            "wall_time": time.time() if self.live else math.nan, "step": self.step,
+        row = {
+            "seq": self._seq, "sim_time": float(self.now()), "step": self.step,
             "problem": self.problem, "kind": "step", "cell": cell, "observation": observation,
             "action": action, "who": who, "reward": reward, "moved_to": moved_to,
-            "prediction": prediction.tolist(), "covered": covered})
+            "prediction": prediction.tolist(), "covered": covered}
+        if self.live:  # (stamped as emit() stamps: the batch fills in the rest)
+            row["wall_time"] = time.time()
+        self._rows.append(row)
         self._seq += 1
 
     # --- flushing -------------------------------------------------------------------------
