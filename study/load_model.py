@@ -140,6 +140,11 @@ class _LoadTally:
         self.ready = False
         self.since = 0.0
 
+    def move_to(self, state: str, now: float) -> None:
+        """The teacher's state changes to ``state`` at ``now``."""
+        self.advance(now)
+        self.state = state
+
     def advance(self, now: float) -> None:
         if self.state is not None:
             elapsed = now - self.since
@@ -190,6 +195,8 @@ class ScheduledSession:
         self.busy: TeacherState | None = None
         self.used = 0  # answered requests or interventions so far
         self._budgeted = self.timing in (Timing.PASSIVE, Timing.ANYTIME)
+        #: answered requests or interventions the policy may use (pre-teaching: its trials)
+        self._budget = teaching.budget if self._budgeted else math.inf
         self.pending: _Intervention | None = None
         self.mailbox = simpy.Store(env)
         self.gone = env.event()
@@ -286,7 +293,7 @@ class ScheduledSession:
     @property
     def engaged(self) -> bool:
         """The teacher is there and the policy may still use them."""
-        return self.present and (not self._budgeted or self.used < self.teaching.budget)
+        return self.present and self.used < self._budget
 
     def _leave(self, why: str) -> None:
         if not self.present:
@@ -317,13 +324,14 @@ class ScheduledSession:
             return self.busy
         return TeacherState.WATCHING if self.attending else TeacherState.AWAY
 
-    def _set_state(self, state: TeacherState | None = None) -> None:
-        state = state or self._base_state()
+    def _set_state(self) -> None:
+        """Record the teacher's state if it changed (it follows from presence, attention and
+        what the teacher is busy with)."""
+        state = self._base_state()
         if state is not self.state:
             self.state = state
-            self.tally.advance(self.env.now)
             value = state.value
-            self.tally.state = value
+            self.tally.move_to(value, self.env.now)
             self.recorder.emit("teacher_state", state=value)
 
     def _ready(self, on: bool) -> None:

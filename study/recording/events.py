@@ -213,6 +213,7 @@ class Recorder:
         self.now = now
         self.live = live
         self.full = detail == "full"
+        self._dropped = frozenset() if self.full else FULL_ONLY  # kinds emit() leaves out
         self.flush_interval_s = flush_interval_s
         self.step = 0
         self.problem = 0
@@ -230,24 +231,24 @@ class Recorder:
 
     def emit(self, kind: str, **fields: Any) -> None:
         """Record one event of ``kind`` with its fields."""
-        if not self.full and kind in FULL_ONLY:
+        if kind in self._dropped:
             return
         if not fields.keys() <= _KNOWN:
             unknown = sorted(set(fields) - _KNOWN)
             raise ValueError(f"event '{kind}' has unknown field(s) {unknown}; known: "
                              f"{', '.join(EVENT_FIELDS)}")
-        event = fields  # the keyword dict is this call's own: stamp it in place
-        # (the session, the same in every row, and a simulated session's NaN wall time are
-        # filled in when the batch is made)
-        event["seq"] = self._seq
-        event["sim_time"] = float(self.now())
+        # The keyword dict is this call's own: stamped in place. The session (the same in
+        # every row), a simulated session's NaN wall time and the float type of a clock that
+        # started at an integer are left to the batch: this is the scheduler's hottest call.
+        fields["seq"] = seq = self._seq
+        self._seq = seq + 1
+        fields["sim_time"] = self.now()
         if self.live:
-            event["wall_time"] = time.time()
-        event["step"] = self.step
-        event["problem"] = self.problem
-        event["kind"] = kind
-        self._seq += 1
-        self._rows.append(event)
+            fields["wall_time"] = time.time()
+        fields["step"] = self.step
+        fields["problem"] = self.problem
+        fields["kind"] = kind
+        self._rows.append(fields)
         if kind in FLUSH_AFTER:
             if self.defer:
                 self._due = True
@@ -275,7 +276,7 @@ class Recorder:
         if not self.full:
             return
         row = {
-            "seq": self._seq, "sim_time": float(self.now()), "step": self.step,
+            "seq": self._seq, "sim_time": self.now(), "step": self.step,
             "problem": self.problem, "kind": "step", "cell": cell, "observation": observation,
             "action": action, "who": who, "reward": reward, "moved_to": moved_to,
             "prediction": prediction.tolist(), "covered": covered}
