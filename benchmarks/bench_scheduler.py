@@ -1,11 +1,20 @@
 """Steps per second of a session on the load model's scheduler, beside the bare learner.
 
-Both drive the same learner through the step API on Woods2 (N = 800) for the same number of
+All drive the same learner through the step API on Woods2 (N = 800) for the same number of
 problems. ``bare`` is a plain loop (sense, decide, act, world step, reward). ``scheduled`` is a
 SimPy session with a simulated human teacher in anytime teaching who stays available the whole
 run and has budget enough never to run out, so every step is a robot process step on the
 clock (a timeout, the teacher judging the move, and now and then an intervention), recorded
 through the recorder. Target: scheduled >= 1/3 of bare.
+
+``taught inline`` is a second reference: the same learner taught by the same simulated person,
+in a plain loop without the scheduler - a wrong move the person notices (judged, lapses and
+vigilance as in the session, attention dwell times counted in steps of ``step_s``) is taken over
+on the next step, the step the reaction lands in on the clock. It does the learner work the
+scheduled session does (decide before covering, rule generation, problems shortened by the
+teaching), so the ratio against it is what the scheduler, the teacher's timeline and the
+recorder cost; the ratio against ``bare`` adds what teaching costs the learner and the shorter
+problems.
 
 Usage: python benchmarks/bench_scheduler.py [--problems 2000] [--repeats 5]
 """
@@ -21,8 +30,8 @@ from study.ics import XCS, XCSConfig
 from study.load_model import ClockConfig
 from study.protocol import Condition
 from study.session import build_session, play_problem, problem_mode
-from study.teachers import HumanFactors
-from study.teaching import TeacherConfig, TeacherKind, TeachingConfig, Timing
+from study.teachers import Cue, HumanFactors, Situation
+from study.teaching import TeacherConfig, TeacherKind, TeachingConfig, Timing, make_teacher
 from study.world import Woods, load_map
 
 
@@ -37,11 +46,57 @@ def bare(problems: int, seed: int) -> tuple[int, float]:
     return steps, time.perf_counter() - begin
 
 
+PERSON = TeacherConfig(kind=TeacherKind.HUMAN,
+                       human=HumanFactors(watch_mean_s=60.0, away_mean_s=20.0))
+
+
+def taught_inline(problems: int, seed: int) -> tuple[int, float, int]:
+    """The same learner and person without the scheduler (see the module docstring)."""
+    world = Woods(load_map("woods2"), rng=np.random.default_rng(seed))
+    learner = XCS(XCSConfig(), seed=seed)
+    teacher = make_teacher(PERSON, world.tables, np.random.default_rng(seed + 1),
+                           np.random.default_rng(seed + 2))
+    step_s = ClockConfig().step_s
+    steps = interventions = 0
+    watching, attention_ends = True, teacher.attention_dwell(True)
+    begin = time.perf_counter()
+    for problem in range(problems):
+        learner.begin_problem(problem_mode(problem))
+        teacher.reset()
+        world.reset(world.draw_start())
+        take_over = False
+        while True:
+            cell = world.cell
+            learner.sense(world.observation, cover=False)
+            action = learner.decide()
+            if take_over:
+                situation = Situation(cell=cell, observation=world.observation, decision=action,
+                                      problem=problem, step=world.steps, time_s=steps * step_s)
+                action = teacher.instruct(situation)
+                learner.teach(action)
+                interventions += 1
+            else:
+                learner.cover()
+            learner.act(action)
+            _, reward, terminated, truncated = world.step(action)
+            learner.reward(reward, terminated)
+            steps += 1
+            while steps * step_s >= attention_ends:
+                watching = not watching
+                attention_ends += teacher.attention_dwell(watching)
+            # the person judges the learner's own moves only, as in the session
+            take_over = (not take_over and not (terminated or truncated) and watching
+                         and teacher.judges_wrong(cell, action)
+                         and teacher.notices(Cue.MOVE, steps * step_s))
+            if terminated or truncated:
+                break
+        learner.end_problem()
+    return steps, time.perf_counter() - begin, interventions
+
+
 def scheduled(problems: int, seed: int, judging: bool = True) -> tuple[int, float, int]:
     """``judging=False``: a scripted teacher that judges no move (the scheduler's own cost)."""
-    teacher = (TeacherConfig(kind=TeacherKind.HUMAN,
-                             human=HumanFactors(watch_mean_s=60.0, away_mean_s=20.0))
-               if judging else TeacherConfig(kind=TeacherKind.SCRIPTED, moves=(0,)))
+    teacher = PERSON if judging else TeacherConfig(kind=TeacherKind.SCRIPTED, moves=(0,))
     teaching = TeachingConfig(timing=Timing.ANYTIME, budget=10**9, teacher=teacher)
     condition = Condition(name="bench", teaching=teaching,
                           clock=ClockConfig(available_s=1e12))
@@ -60,28 +115,38 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     bare(20, args.seed)  # load the compile cache outside the timing
+    taught_inline(20, args.seed)
     scheduled(20, args.seed)
     scheduled(20, args.seed, judging=False)
-    # The three are measured in turn, round after round, so that a slower spell of a shared
+    # The four are measured in turn, round after round, so that a slower spell of a shared
     # machine lowers all of them alike instead of one: the ratios are those of each round.
     rounds = []
     for _ in range(args.repeats):
         steps, seconds = bare(args.problems, args.seed)
+        inline = taught_inline(args.problems, args.seed)
         judged = scheduled(args.problems, args.seed)
         quiet = scheduled(args.problems, args.seed, judging=False)
-        rounds.append((steps / seconds, judged[0] / judged[1], quiet[0] / quiet[1], judged[2]))
-    bare_rate, judged_rate, quiet_rate, interventions = (np.array(column)
-                                                         for column in zip(*rounds))
-    ratio, quiet_ratio = judged_rate / bare_rate, quiet_rate / bare_rate
+        rounds.append((steps / seconds, inline[0] / inline[1], judged[0] / judged[1],
+                       quiet[0] / quiet[1], inline[2], judged[2]))
+    bare_rate, inline_rate, judged_rate, quiet_rate, inline_taught, interventions = (
+        np.array(column) for column in zip(*rounds))
+
+    def ratios(rates: np.ndarray, reference: np.ndarray) -> str:
+        ratio = rates / reference
+        return f"median {np.median(ratio):.2f}, range {ratio.min():.2f}-{ratio.max():.2f}"
+
     print(f"Woods2, N = 800, {args.problems} problems, {args.repeats} rounds (best):")
     print(f"  bare step API loop                                   {bare_rate.max():10,.0f} steps/s")
+    print(f"  taught inline, the same person without the scheduler {inline_rate.max():9,.0f} "
+          f"steps/s  ({inline_taught[0]} taught steps)")
     print(f"  scheduled, simulated human in anytime teaching       {judged_rate.max():10,.0f} "
           f"steps/s  ({interventions[0]} interventions)")
     print(f"  scheduled, a teacher who never steps in              {quiet_rate.max():10,.0f} steps/s")
-    print(f"  scheduled (simulated human) / bare, per round: median {np.median(ratio):.2f}, "
-          f"range {ratio.min():.2f}-{ratio.max():.2f}   (target: >= 0.33)")
-    print(f"  without interventions: median {np.median(quiet_ratio):.2f}, "
-          f"range {quiet_ratio.min():.2f}-{quiet_ratio.max():.2f}")
+    print(f"  scheduled (simulated human) / bare, per round: {ratios(judged_rate, bare_rate)}"
+          f"   (target: >= 0.33)")
+    print(f"  scheduled (simulated human) / taught inline, per round: "
+          f"{ratios(judged_rate, inline_rate)}")
+    print(f"  without interventions / bare: {ratios(quiet_rate, bare_rate)}")
 
 
 if __name__ == "__main__":
