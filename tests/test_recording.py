@@ -6,6 +6,7 @@ from __future__ import annotations
 import collections
 import os
 import shutil
+import socket
 import signal
 import subprocess
 import sys
@@ -255,7 +256,16 @@ def _viewer_available() -> str | None:
 def test_the_real_rerun_viewer_draws_the_world(recorded, tmp_path, capsys):
     _, folder = recorded
     png = tmp_path / "shot.png"
-    assert main(["replay", str(folder), "--screenshot", str(png)]) == 0
+    # Something already listens on the viewer's default port (as an open viewer would): the
+    # screenshot must still come from a viewer of its own (it hung until its timeout before).
+    with socket.socket() as taken:
+        taken.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            taken.bind(("0.0.0.0", 9876))
+            taken.listen()
+        except OSError:
+            pass  # taken already: the same situation
+        assert main(["replay", str(folder), "--screenshot", str(png)]) == 0
     import matplotlib.image
 
     image = (matplotlib.image.imread(png)[..., :3] * 255).round().astype(int)

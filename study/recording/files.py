@@ -174,7 +174,10 @@ def screenshot(rrd: Path, png: Path, *, size: str = "1200x760", timeout_s: float
     Without a display it runs under ``xvfb-run`` (Debian's ``xvfb``; Vulkan from
     ``mesa-vulkan-drivers``), with a private ``XDG_RUNTIME_DIR``.
     """
-    command = [*viewer_command(), "--window-size", size, "--screenshot-to", str(png), str(rrd)]
+    # A viewer of its own on a free port: on the default port (9876) a viewer already open, or
+    # anything else listening there, would be handed the recording and nothing rendered here.
+    command = [*viewer_command(), "--port", "auto", "--window-size", size, "--screenshot-to",
+               str(png), str(rrd)]
     env = dict(os.environ)
     if not env.get("DISPLAY"):
         xvfb = shutil.which("xvfb-run")
