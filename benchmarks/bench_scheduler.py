@@ -10,11 +10,14 @@ through the recorder. Target: scheduled >= 1/3 of bare.
 ``taught inline`` is a second reference: the same learner taught by the same simulated person,
 in a plain loop without the scheduler - a wrong move the person notices (judged, lapses and
 vigilance as in the session, attention dwell times counted in steps of ``step_s``) is taken over
-on the next step, the step the reaction lands in on the clock. It does the learner work the
-scheduled session does (decide before covering, rule generation, problems shortened by the
-teaching), so the ratio against it is what the scheduler, the teacher's timeline and the
-recorder cost; the ratio against ``bare`` adds what teaching costs the learner and the shorter
-problems.
+on the next step, the step most reactions land in on the clock. It does the kinds of learner
+work the scheduled session does (decide before covering, rule generation, problems shortened by
+the teaching), though not exactly as much: the session takes about one intervention in eight a
+step later (reaction times above a step) and voids a few at resets, so this loop has some 8%
+fewer steps and 5% more taught ones (a loop that models those came out a few percent faster,
+near the noise). The ratio against it is roughly what the scheduler, the teacher's timeline
+and the recorder cost; the ratio against ``bare``, which the target is set against, adds what
+teaching costs the learner and the shorter problems.
 
 Usage: python benchmarks/bench_scheduler.py [--problems 2000] [--repeats 5]
 """
@@ -69,14 +72,17 @@ def taught_inline(problems: int, seed: int) -> tuple[int, float, int]:
             cell = world.cell
             learner.sense(world.observation, cover=False)
             action = learner.decide()
+            instruction = None
             if take_over:
                 situation = Situation(cell=cell, observation=world.observation, decision=action,
                                       problem=problem, step=world.steps, time_s=steps * step_s)
-                action = teacher.instruct(situation)
-                learner.teach(action)
-                interventions += 1
-            else:
+                instruction = teacher.instruct(situation)
+            if instruction is None:  # the learner's own move (also after a declined take-over)
                 learner.cover()
+            else:
+                learner.teach(instruction)
+                action = instruction
+                interventions += 1
             learner.act(action)
             _, reward, terminated, truncated = world.step(action)
             learner.reward(reward, terminated)
@@ -85,7 +91,7 @@ def taught_inline(problems: int, seed: int) -> tuple[int, float, int]:
                 watching = not watching
                 attention_ends += teacher.attention_dwell(watching)
             # the person judges the learner's own moves only, as in the session
-            take_over = (not take_over and not (terminated or truncated) and watching
+            take_over = (instruction is None and not (terminated or truncated) and watching
                          and teacher.judges_wrong(cell, action)
                          and teacher.notices(Cue.MOVE, steps * step_s))
             if terminated or truncated:

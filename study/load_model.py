@@ -195,7 +195,7 @@ class ScheduledSession:
         self.busy: TeacherState | None = None
         self.used = 0  # answered requests or interventions so far
         self._budgeted = self.timing in (Timing.PASSIVE, Timing.ANYTIME)
-        #: answered requests or interventions the policy may use (pre-teaching: its trials)
+        #: answered requests or interventions the policy may use (no limit without a budget)
         self._budget = teaching.budget if self._budgeted else math.inf
         self.pending: _Intervention | None = None
         self.mailbox = simpy.Store(env)
