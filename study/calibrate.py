@@ -552,9 +552,13 @@ def _fit(samples: list[SessionSamples], sessions: int, notes: list[str]) -> Cali
     model = _ReactionModel.choose(reactions, watched, heard)
     n_reactions = model.reaction_count
     if n_reactions < MIN_REACTIONS:
-        raise StudyError(f"calibrate: too little data - {n_reactions} reaction time(s) in "
-                         f"{sessions} session(s), at least {MIN_REACTIONS} needed; record more "
-                         f"teaching")
+        seen = len(reactions) + int(watched.answered.sum()) + int(heard.answered.sum())
+        unused = (f" ({seen - n_reactions} more in answers to requests, left out: fewer than "
+                  f"{MIN_REQUESTS} requests cannot fit the lapses they carry)"
+                  if seen > n_reactions else "")
+        raise StudyError(f"calibrate: too little data - {n_reactions} usable reaction time(s) in "
+                         f"{sessions} session(s){unused}, at least {MIN_REACTIONS} needed; "
+                         f"record more teaching")
     result = model.fit()
     values = dict(result.values)
     fitted |= {_FIELD[name] for name in model.free}

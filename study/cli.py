@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+import re
 import sys
 from pathlib import Path
 
@@ -56,14 +58,16 @@ def _parser() -> argparse.ArgumentParser:
     status = commands.add_parser("status", help="how far the sweep in a run folder is",
                                  description="Count the finished sessions of a run folder, by "
                                              "condition, and list the failed ones.")
-    status.add_argument("run_dir", type=Path, help="a run folder made by 'study run'")
+    status.add_argument("run_dir", type=Path, nargs="+", metavar="RUN_DIR",
+                        help="a run folder made by 'study run' (of several, the newest)")
     status.add_argument("--json", action="store_true", help="print one JSON object")
 
     analyze = commands.add_parser("analyze", help="figures, tables and a report of a run folder",
                                   description="Turn a run folder into figures (PNG), tables "
                                               "(CSV) and a Markdown report with the paper's "
                                               "claims beside what the run measured.")
-    analyze.add_argument("run_dir", type=Path, help="a run folder made by 'study run'")
+    analyze.add_argument("run_dir", type=Path, nargs="+", metavar="RUN_DIR",
+                         help="a run folder made by 'study run' (of several, the newest)")
     analyze.add_argument("--out", type=Path, default=None,
                          help="where to write (default: RUN_DIR/analysis)")
     analyze.add_argument("--target-steps", type=float, default=None,
@@ -73,8 +77,9 @@ def _parser() -> argparse.ArgumentParser:
     replay = commands.add_parser("replay", help="open a recorded session in the Rerun viewer",
                                  description="Open a session's Rerun recording in the viewer "
                                              "(or render it once to a PNG).")
-    replay.add_argument("session", type=Path,
-                        help="an .rrd or event table, a session folder, or a run folder")
+    replay.add_argument("session", type=Path, nargs="+", metavar="SESSION",
+                        help="an .rrd or event table, a session folder, or a run folder (of "
+                             "several run folders, the newest)")
     replay.add_argument("--session", dest="name", default=None,
                         help="which session of a run folder (default: its first recorded one)")
     replay.add_argument("--screenshot", type=Path, default=None,
@@ -84,8 +89,9 @@ def _parser() -> argparse.ArgumentParser:
 
     export = commands.add_parser("export", help="write a session's event table as CSV or "
                                                 "Parquet")
-    export.add_argument("session", type=Path,
-                        help="an event table or journal, a session folder, or a run folder")
+    export.add_argument("session", type=Path, nargs="+", metavar="SESSION",
+                        help="an event table or journal, a session folder, or a run folder (of "
+                             "several run folders, the newest)")
     export.add_argument("--session", dest="name", default=None,
                         help="which session of a run folder (default: its first recorded one)")
     export.add_argument("--format", choices=["csv", "parquet"], default="csv")
@@ -145,6 +151,27 @@ def _int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer, found '{text}'") from None
 
 
+_RUN_STAMP = re.compile(r"__(\d{8}-\d{6})(?:-(\d+))?$")
+
+
+def _newest(paths: list[Path]) -> Path:
+    """The one folder a command works on, where a pattern such as ``runs/quickstart__seed1__*/``
+    matched several: the newest run (by the time in its name, else by modification time)."""
+    if len(paths) == 1:
+        return paths[0]
+    if not all(path.is_dir() for path in paths):
+        raise StudyError(f"expected one file or folder, found {len(paths)}: "
+                         f"{' '.join(str(path) for path in paths)}")
+    stamps = [_RUN_STAMP.search(path.resolve().name) for path in paths]
+    if all(stamps):
+        keys = [(m.group(1), int(m.group(2) or 1)) for m in stamps]
+    else:
+        keys = [(str(path.stat().st_mtime), 0) for path in paths]
+    newest = max(zip(keys, paths))[1]
+    print(f"study: {len(paths)} folders given; using the newest, {newest}", file=sys.stderr)
+    return newest
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from study.protocol import load_protocol
     from study.sweep import run_protocol
@@ -174,7 +201,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_status(args: argparse.Namespace) -> int:
     from study.sweep import sweep_status
 
-    status = sweep_status(args.run_dir)
+    status = sweep_status(_newest(args.run_dir))
     if args.json:
         fields = dataclasses.asdict(status)
         fields["folder"] = str(status.folder)
@@ -187,7 +214,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from analysis.report import analyze
 
-    result = analyze(args.run_dir, args.out, args.target_steps)
+    result = analyze(_newest(args.run_dir), args.out, args.target_steps)
     for claim in result.claims:
         print(f"{claim.verdict:>28s}  {claim.claim}")
     print(f"\nReport: {result.report}")
@@ -198,7 +225,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 def _cmd_replay(args: argparse.Namespace) -> int:
     from study.recording.files import locate, open_viewer, read_rrd, screenshot, session_status
 
-    files = locate(args.session, args.name)
+    files = locate(_newest(args.session), args.name)
     if files.rrd is None:
         raise StudyError(f"session {files.name}: expected a Rerun recording ({files.name}.rrd), "
                          f"found none (only full sessions record one: see [recording])")
@@ -221,7 +248,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     from study.recording.files import export_events, locate, session_status
 
-    files = locate(args.session, args.name)
+    files = locate(_newest(args.session), args.name)
     print(session_status(files))
     print(f"wrote {export_events(files, args.format, args.out)}")
     return 0
@@ -280,7 +307,14 @@ def main(argv: list[str] | None = None) -> int:
                 "export": _cmd_export, "live": _cmd_live, "calibrate": _cmd_calibrate,
                 "map": _cmd_map_info}
     try:
-        return handlers[args.command](args)
+        code = handlers[args.command](args)
+        sys.stdout.flush()  # (a pipe closed late shows here, not in the interpreter's exit)
+        return code
+    except BrokenPipeError:
+        # stdout went away (study ... | head): stop quietly, as command-line tools do; what
+        # was written to the run folder stays
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except StudyError as exc:
         print(f"study: error: {exc}", file=sys.stderr)
         return exc.exit_code

@@ -330,8 +330,10 @@ def test_calibration_refuses_too_little_data(tmp_path, capsys):
         teacher=TeacherConfig(kind=TeacherKind.HUMAN, human=TRUE)))
     protocol = Protocol(name="few", seed=1, experiments=1, problems=20, conditions=(condition,))
     folder = run_protocol(protocol, out=tmp_path, progress=False).folder
-    with pytest.raises(StudyError, match=r"too little data - \d reaction time\(s\) in 1 "
-                                         r"session\(s\), at least 20 needed"):
+    # the answers it has are counted, and why they cannot be used is said
+    with pytest.raises(StudyError, match=r"too little data - 0 usable reaction time\(s\) in 1 "
+                                         r"session\(s\) \(3 more in answers to requests, left "
+                                         r"out: fewer than 20 requests .*\), at least 20 needed"):
         calibrate([folder / "sessions" / "few__000.events.parquet"])
     assert main(["calibrate", str(folder)]) == 2
     assert "too little data" in capsys.readouterr().err

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -108,3 +109,70 @@ def test_backend_options_that_do_not_go_together_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("study: error: ") and "expected a run folder with protocol.toml" in err
     assert not any(tmp_path.iterdir())
+
+
+def test_a_pattern_that_matches_several_runs_takes_the_newest(tmp_path, capsys):
+    # `study replay runs/quickstart__seed1__*/` once the quickstart has run twice
+    for _ in range(2):
+        assert main(["run", "--out", str(tmp_path), "--experiments", "1", "--problems", "4",
+                     "--quiet", "--no-analyze"]) == 0
+    older, newer = sorted(tmp_path.iterdir())  # the second of one second is named ...-2
+    capsys.readouterr()
+    assert main(["replay", str(newer), str(older), "--check"]) == 0
+    captured = capsys.readouterr()
+    assert f"study: 2 folders given; using the newest, {newer}" in captured.err
+    assert "anytime-10__000: 4 problems" in captured.out
+    assert main(["status", str(older), str(newer)]) == 0
+    assert capsys.readouterr().out.startswith(f"{newer}: quickstart, complete")
+    # files are not guessed between
+    table = newer / "sessions" / "none__000.events.parquet"
+    assert main(["export", str(table), str(table)]) == 2
+    assert "expected one file or folder, found 2" in capsys.readouterr().err
+
+
+def test_replay_without_a_display_says_what_works_instead(tmp_path, capsys, monkeypatch):
+    assert main(["run", "--out", str(tmp_path), "--experiments", "1", "--problems", "4",
+                 "--quiet", "--no-analyze"]) == 0
+    folder = next(tmp_path.iterdir())
+    for name in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    capsys.readouterr()
+    assert main(["replay", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "no display here (DISPLAY and WAYLAND_DISPLAY are unset): the Rerun viewer cannot " \
+           "open a window" in err and "--screenshot FILE.png" in err
+    assert "opened" not in err
+
+
+def test_a_live_session_without_a_display_is_refused(capsys, monkeypatch):
+    for name in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET", "SDL_VIDEODRIVER"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    assert main(["live", "protocols/live.toml", "--participant", "P01"]) == 2
+    assert "a live session needs a screen the participant can see" in capsys.readouterr().err
+
+
+def test_a_closed_stdout_ends_the_command_quietly(tmp_path):
+    # `study ... | head`: the reader is gone before the command writes
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        done = subprocess.run([sys.executable, "-m", "study", "map", "info", "woods2"],
+                              stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write)
+    assert done.returncode == 141
+    assert done.stderr == ""
+
+
+def test_export_of_a_session_recorded_for_the_load_only_says_so(tmp_path, capsys):
+    assert main(["run", "--out", str(tmp_path), "--experiments", "2", "--problems", "6",
+                 "--quiet", "--no-analyze"]) == 0
+    folder = next(tmp_path.iterdir())
+    capsys.readouterr()
+    assert main(["export", str(folder), "--session", "pre-10__001"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("pre-10__001: the teacher's events only (")
+    assert "steps and problems are recorded in full sessions, see [recording]); the session " \
+           "ended normally" in out

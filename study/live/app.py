@@ -34,6 +34,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import simpy.rt
 
+from study.display import missing_display
 from study.errors import StudyError
 from study.live.input import Command, InputConfig, InputMapper, Joysticks, Kind
 from study.live.tlx import Questionnaire
@@ -698,6 +699,12 @@ def run_live(protocol: Protocol, participant: str, out: Path, *, speed: float = 
     in at the start are opened, and every one plugged in later, on any screen; they stay open
     for the whole run.
     """
+    why = missing_display()
+    if why is not None and "SDL_VIDEODRIVER" not in os.environ:
+        # SDL would fall back to an off-screen window and the session wait for a person who
+        # cannot see it (SDL_VIDEODRIVER=dummy asks for exactly that, in tests)
+        raise StudyError(f"{why}: a live session needs a screen the participant can see; run "
+                         f"it at a desktop session")
     os.environ.setdefault("SDL_JOYSTICK_ALLOW_BACKGROUND_EVENTS", "1")
     from study.live.window import Window
 

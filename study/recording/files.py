@@ -20,6 +20,7 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from study.display import missing_display
 from study.errors import RunFolderError
 from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, read_events
 
@@ -143,6 +144,12 @@ def session_status(files: SessionFiles) -> str:
         log = read_events(files.events)
         problems = log.count("problem_end")
         steps = log.count("step")
+        if problems == 0 and steps == 0 and log.table.num_rows > 2:
+            # an interactions-detail session: its problems are in the run's problems table
+            kept = (f"{files.name}: the teacher's events only ({log.table.num_rows} events; "
+                    f"steps and problems are recorded in full sessions, see [recording])")
+            return f"{kept}; the session ended normally" if log.complete else \
+                f"{kept}; the session was cut short"
         if log.complete:
             return f"{files.name}: {problems} problems, {steps} steps; the session ended normally"
         return (f"{files.name}: the session was cut short - its record holds {problems} finished "
@@ -165,6 +172,11 @@ def viewer_command() -> list[str]:
 
 def open_viewer(rrd: Path) -> subprocess.Popen:
     """Open a recording in the Rerun viewer (a separate window; returns at once)."""
+    why = missing_display()
+    if why is not None:
+        raise RunFolderError(f"{why}: the Rerun viewer cannot open a window for {rrd}; render "
+                             f"it headless with --screenshot FILE.png (xvfb-run), check it with "
+                             f"--check, or open it on a machine with a display: rerun {rrd.name}")
     return subprocess.Popen([*viewer_command(), str(rrd)])
 
 
