@@ -45,6 +45,7 @@ import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from study.backends import Backend, BackendSpec, open_backend
+from study.display import missing_display
 from study.errors import RunFolderError, StudyError
 from study.protocol import Protocol, dump_protocol
 from study.recording.table import in_order
@@ -339,6 +340,10 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     if viewer is not None and not spec.in_process:
         raise StudyError("--viewer streams sessions to one viewer: it needs --workers 1 and "
                          "no --cluster")
+    if viewer == "spawn" and (why := missing_display()) is not None:
+        raise StudyError(f"{why}: --viewer cannot open a Rerun viewer window; give the gRPC URL "
+                         f"of a viewer running elsewhere (--viewer URL), or replay the .rrd "
+                         f"sessions later")
     started = time.perf_counter()
     folder = new_run_folder(out, protocol) if run_dir is None else Path(run_dir)
     open_run_folder(folder, protocol)

@@ -176,3 +176,12 @@ def test_export_of_a_session_recorded_for_the_load_only_says_so(tmp_path, capsys
     assert out.startswith("pre-10__001: the teacher's events only (")
     assert "steps and problems are recorded in full sessions, see [recording]); the session " \
            "ended normally" in out
+
+
+def test_a_viewer_to_spawn_needs_a_display(tmp_path, capsys, monkeypatch):
+    for name in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    assert main(["run", "--viewer", "--out", str(tmp_path), "--problems", "4"]) == 2
+    assert "--viewer cannot open a Rerun viewer window" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())  # refused before a run folder was made
