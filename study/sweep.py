@@ -217,6 +217,9 @@ def open_run_folder(folder: Path, protocol: Protocol) -> None:
         differences = _differences(tomllib.loads(existing.read_text()),
                                    tomllib.loads(resolved))
         if differences:
+            # the broadest first (the protocol's name before one condition's learner setting)
+            differences.sort(key=lambda text: text.split(":")[0].count(".") +
+                             text.split(":")[0].count("["))
             shown = "; ".join(differences[:5]) + (" ..." if len(differences) > 5 else "")
             raise RunFolderError(
                 f"{existing}: this run folder holds another sweep ({shown}); run into a new "
@@ -245,7 +248,19 @@ def _differences(before, after, key: str = "") -> list[str]:
         for index, (one, other) in enumerate(zip(before, after)):
             found += _differences(one, other, f"{key}[{index}]")
         return found
-    return [] if before == after else [f"{key}: {before!r} there, {after!r} here"]
+    if before == after:
+        return []
+    if (isinstance(before, list) and isinstance(after, list)
+            and all(isinstance(item, dict) for item in before + after)):
+        def names(items: list) -> str:
+            return ", ".join(str(item.get("name", "?")) for item in items)
+        return [f"{key}: {len(before)} ({_short(names(before))}) there, "
+                f"{len(after)} ({_short(names(after))}) here"]
+    return [f"{key}: {_short(repr(before))} there, {_short(repr(after))} here"]
+
+
+def _short(text: str, limit: int = 60) -> str:
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def _versions() -> dict[str, str]:

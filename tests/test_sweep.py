@@ -151,6 +151,14 @@ def test_a_run_folder_of_another_sweep_is_refused(tmp_path):
     message = str(info.value)
     assert message.startswith(f"{folder / 'protocol.toml'}: this run folder holds another sweep")
     assert "seed: 3 there, 4 here" in message and "problems: 60 there, 70 here" in message
+    # another protocol altogether: a short line, its name first (it printed every condition)
+    with pytest.raises(RunFolderError) as info:
+        run_protocol(load_protocol("quickstart"), run_dir=folder, progress=False)
+    message = str(info.value)
+    assert len(message) < 600, message
+    assert "(conditions: 2 (a, b) there, 4 (none, pre-10, passive-10, anytime-10) here; " \
+        "description: '' there, 'Woods2: no teaching" in message
+    assert "name: 'small' there, 'quickstart' here" in message
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "notes.txt").write_text("mine")
     with pytest.raises(RunFolderError, match="expected an empty folder or a run folder"):
