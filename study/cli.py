@@ -107,7 +107,7 @@ def _parser() -> argparse.ArgumentParser:
                       help="folder that receives the session folders (default: live)")
     live.add_argument("--speed", type=float, default=1.0,
                       help="clock speed (1: real time; more for demos and tests)")
-    live.add_argument("--from-part", type=int, default=1, metavar="N",
+    live.add_argument("--from-part", type=_positive_int, default=1, metavar="N",
                       help="start at part N of the participant's order (to go on after a run "
                            "that was cut short; default: 1)")
 
@@ -232,7 +232,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     summary = read_rrd(files.rrd)
     print(session_status(files))
     if summary.truncated:
-        print(f"its recording was cut mid-write: opening the readable part, {summary.readable}")
+        after_end = " after the session's end" if summary.complete else ""
+        print(f"its recording was cut mid-write{after_end}: opening the readable part, "
+              f"{summary.readable}")
     if files.others:
         print(f"other recorded sessions here: {', '.join(files.others)} (--session NAME)")
     if args.check:
