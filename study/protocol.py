@@ -40,12 +40,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from study.errors import ConfigError, MapError, ProtocolError, did_you_mean
+from study.errors import ConfigError, MapError, ProtocolError, StudyError, did_you_mean
 from study.ics.config import SYNONYMS, ICSConfig, XCSConfig
 from study.load_model import ClockConfig, LoadConfig
 from study.live.input import LiveConfig
 from study.recording.config import RecordingConfig
-from study.teaching import TeacherConfig, TeachingConfig
+from study.teaching import TeacherConfig, TeacherKind, TeachingConfig
 from study.world import load_map
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
@@ -370,6 +370,12 @@ def _condition(reader: _Reader, raw: dict, path: str, defaults: dict[str, Any]) 
     world = _resolve_map(reader, tables["world"], f"{path}.world.map"
                          if "map" in raw.get("world", {}) else "world.map")
     tables["world"] = world
+    teaching = tables["teaching"]
+    if teaching.teacher.kind is TeacherKind.REPLAY:
+        own = "session" in raw.get("teaching", {}).get("teacher", {})
+        key = f"{path}.teaching.teacher.session" if own else "teaching.teacher.session"
+        tables["teaching"] = dataclasses.replace(teaching, teacher=dataclasses.replace(
+            teaching.teacher, session=_resolve_session(reader, teaching.teacher.session, key)))
     return Condition(name=name, **tables)
 
 
@@ -401,6 +407,24 @@ def _build_over(reader: _Reader, cls: type, table: Any, path: str, base: Any) ->
             key, _, detail = str(exc).partition(": ")
             reader.fail(f"{path}.{key}", detail)
     return built
+
+
+def _resolve_session(reader: _Reader, spec: str, key_path: str) -> str:
+    """Check a replay teacher's recorded session is there, as the map is; a relative path is
+    resolved against the protocol's folder (else the current directory, as for maps)."""
+    from study.recording.files import locate  # (recording only where a replay is asked for)
+
+    path = Path(spec)
+    if reader.base_dir is not None and not path.is_absolute() and (reader.base_dir / path).exists():
+        path = (reader.base_dir / path).resolve()
+    try:
+        files = locate(path)
+    except StudyError as exc:
+        reader.fail(key_path, str(exc))  # (it names the path, what was expected and found)
+    if files.events is None:
+        reader.fail(key_path, f"expected a recorded session to replay, found no event table "
+                              f"at {spec}")
+    return str(path)
 
 
 def _resolve_map(reader: _Reader, world: WorldConfig, key_path: str) -> WorldConfig:

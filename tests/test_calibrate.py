@@ -361,3 +361,25 @@ def test_the_replay_teacher_re_applies_a_recorded_persons_teaching(tmp_path):
         assert lookup.get(int(row.observation)) is not None
         assert int(row.action) in set(taught.loc[taught["observation"] == row.observation,
                                                  "action"])
+
+
+def test_a_replayed_session_is_found_from_the_protocol_and_checked_on_load(tmp_path):
+    person = Condition(name="person", clock=ClockConfig(available_s=300.0), teaching=TeachingConfig(
+        timing=Timing.ANYTIME, budget=10, teacher=TeacherConfig(kind=TeacherKind.HUMAN,
+                                                                human=TRUE)))
+    (tmp_path / "study").mkdir()
+    build_session(person, 0, run_seed=2, problems=40,
+                  plan=RecordingPlan.full(tmp_path / "study", "person__000", rerun=False)).run()
+    protocol = tmp_path / "study" / "replay.toml"
+    text = ('[[conditions]]\nname = "again"\n[conditions.teaching]\ntiming = "pre"\n'
+            'trials = 2\n[conditions.teaching.teacher]\nkind = "replay"\n'
+            'session = "{}"\n')
+    # relative to the protocol's folder, as a map is (the tests run from the repository root)
+    protocol.write_text(text.format("person__000.events.arrows"))
+    teacher = load_protocol(protocol).conditions[0].teaching.teacher
+    assert teacher.session == str((tmp_path / "study" / "person__000.events.arrows").resolve())
+    protocol.write_text(text.format("nobody__000.events.arrows"))
+    with pytest.raises(StudyError, match=r"replay.toml, line 8: conditions\[0\]\.teaching\."
+                                         r"teacher\.session: nobody__000.events.arrows: expected "
+                                         r"a session .*, found nothing there$"):
+        load_protocol(protocol)
