@@ -400,6 +400,9 @@ def _build_over(reader: _Reader, cls: type, table: Any, path: str, base: Any) ->
         else:
             flat[key] = value
     built = reader.build(cls, flat, path, base)
+    if cls is TeacherConfig and built.kind is not base.kind and "label" not in flat:
+        # another kind of teacher is not the named one it was laid over: it goes by its kind
+        built = dataclasses.replace(built, label="")
     if nested:
         try:
             built = dataclasses.replace(built, **nested)

@@ -134,6 +134,22 @@ def test_a_teacher_preset_must_exist(tmp_path):
         load_protocol(path)
 
 
+def test_a_named_teacher_changed_to_another_kind_goes_by_its_kind(tmp_path):
+    path = tmp_path / "p.toml"
+    path.write_text(
+        '[teachers.calm]\nkind = "human"\n[teaching]\ntiming = "anytime"\nbudget = 3\n'
+        'teacher = "calm"\n'
+        '[[conditions]]\nname = "calm-person"\n'
+        '[[conditions]]\nname = "slower"\n[conditions.teaching.teacher.human]\n'
+        'rt_median_s = 1.2\n'
+        '[[conditions]]\nname = "machine"\n[conditions.teaching.teacher]\nkind = "oracle"\n'
+        '[[conditions]]\nname = "named"\n[conditions.teaching.teacher]\nkind = "oracle"\n'
+        'label = "machine"\n')
+    names = [c.teaching.teacher.name for c in load_protocol(path).conditions]
+    # (the label was 'calm' for the oracle too, and so was the analysis tables' teacher column)
+    assert names == ["calm", "calm", "oracle", "machine"]
+
+
 def test_a_missing_protocol_file(tmp_path, capsys):
     assert main(["run", str(tmp_path / "nope.toml")]) == 2
     err = capsys.readouterr().err
