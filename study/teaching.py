@@ -76,7 +76,8 @@ class TeacherConfig:
 
     kind: TeacherKind = TeacherKind.ORACLE
     """``oracle`` (shortest paths), ``noisy_oracle`` (a share of wrong moves), ``scripted``,
-    ``human`` (the oracle's knowledge with a person's timing)."""
+    ``human`` (the oracle's knowledge with a person's timing), ``joystick`` (a person at the
+    controls, ``study live`` only) or ``replay`` (a recorded session's teaching)."""
     label: str = ""
     """The teacher's name in tables and figures (a ``[teachers.NAME]`` preset sets it)."""
     error_rate: float = 0.1

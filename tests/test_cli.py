@@ -121,7 +121,10 @@ def test_a_pattern_that_matches_several_runs_takes_the_newest(tmp_path, capsys):
     assert main(["replay", str(newer), str(older), "--check"]) == 0
     captured = capsys.readouterr()
     assert f"study: 2 folders given; using the newest, {newer}" in captured.err
-    assert "anytime-10__000: 4 problems" in captured.out
+    # the protocol's first condition (it was the alphabetically first, anytime-10)
+    assert "none__000: 4 problems" in captured.out
+    assert "other recorded sessions here: pre-10__000, passive-10__000, anytime-10__000" \
+        in captured.out
     assert main(["status", str(older), str(newer)]) == 0
     assert capsys.readouterr().out.startswith(f"{newer}: quickstart, complete")
     # files are not guessed between

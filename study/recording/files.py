@@ -16,6 +16,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import tomllib
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,8 +69,10 @@ def locate(path: Path, session: str | None = None) -> SessionFiles:
                                  f"kind")
         return _files_in(path.parent, _session_of(path))
     folder = path / "sessions" if (path / "sessions").is_dir() else path
+    order = _condition_order(path / "protocol.toml")
     names = sorted({_session_of(p) for p in folder.iterdir()
-                    if p.name.endswith((".rrd", TABLE_SUFFIX, JOURNAL_SUFFIX))})
+                    if p.name.endswith((".rrd", TABLE_SUFFIX, JOURNAL_SUFFIX))},
+                   key=lambda name: (order.get(name.rpartition("__")[0], len(order)), name))
     recorded = [n for n in names if (folder / f"{n}.rrd").is_file()] or names
     if session is not None:
         if session not in names:
@@ -81,6 +84,16 @@ def locate(path: Path, session: str | None = None) -> SessionFiles:
                              f"found none")
     files = _files_in(folder, recorded[0])
     return SessionFiles(files.name, files.rrd, files.events, tuple(recorded[1:]))
+
+
+def _condition_order(protocol: Path) -> dict[str, int]:
+    """A run folder's conditions in the order of its protocol (the first session a replay
+    opens is the first condition's); none for a folder without one."""
+    try:
+        conditions = tomllib.loads(protocol.read_text()).get("conditions", [])
+        return {str(c.get("name")): i for i, c in enumerate(conditions) if isinstance(c, dict)}
+    except (OSError, tomllib.TOMLDecodeError, AttributeError):
+        return {}
 
 
 @dataclass(frozen=True)
