@@ -553,8 +553,10 @@ def _fit(samples: list[SessionSamples], sessions: int, notes: list[str]) -> Cali
     n_reactions = model.reaction_count
     if n_reactions < MIN_REACTIONS:
         seen = len(reactions) + int(watched.answered.sum()) + int(heard.answered.sum())
-        unused = (f" ({seen - n_reactions} more in answers to requests, left out: fewer than "
-                  f"{MIN_REQUESTS} requests cannot fit the lapses they carry)"
+        why = (f"fewer than {MIN_REQUESTS} audible requests heard from away cannot fit the "
+               f"turn-back time" if len(model.watched) else
+               f"fewer than {MIN_REQUESTS} requests cannot fit the lapses they carry")
+        unused = (f" ({seen - n_reactions} more in answers to requests, left out: {why})"
                   if seen > n_reactions else "")
         raise StudyError(f"calibrate: too little data - {n_reactions} usable reaction time(s) in "
                          f"{sessions} session(s){unused}, at least {MIN_REACTIONS} needed; "

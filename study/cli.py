@@ -10,6 +10,7 @@ import dataclasses
 import json
 import os
 import re
+import select
 import sys
 from pathlib import Path
 
@@ -162,12 +163,14 @@ def _newest(paths: list[Path]) -> Path:
     if not all(path.is_dir() for path in paths):
         raise StudyError(f"expected one file or folder, found {len(paths)}: "
                          f"{' '.join(str(path) for path in paths)}")
-    stamps = [_RUN_STAMP.search(path.resolve().name) for path in paths]
-    if all(stamps):
-        keys = [(m.group(1), int(m.group(2) or 1)) for m in stamps]
-    else:
-        keys = [(str(path.stat().st_mtime), 0) for path in paths]
-    newest = max(zip(keys, paths))[1]
+    def age(path: Path) -> tuple[str, int, float]:
+        # run folders by the time in their name (a folder without one ranks below them)
+        stamp = _RUN_STAMP.search(path.resolve().name)
+        if stamp is None:
+            return "", 0, path.stat().st_mtime
+        return stamp.group(1), int(stamp.group(2) or 1), path.stat().st_mtime
+
+    newest = max(paths, key=age)
     print(f"study: {len(paths)} folders given; using the newest, {newest}", file=sys.stderr)
     return newest
 
@@ -302,6 +305,17 @@ def _cmd_map_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stdout_is_gone() -> bool:
+    """Whether stdout is a pipe whose reader has left (``study ... | head``)."""
+    try:
+        descriptor = sys.stdout.fileno()
+        poller = select.poll()
+    except (AttributeError, OSError, ValueError):  # (a captured stdout; no poll on Windows)
+        return False
+    poller.register(descriptor, select.POLLOUT)
+    return any(event & select.POLLERR for _, event in poller.poll(0))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``study`` command; returns the exit code."""
     args = _parser().parse_args(argv)
@@ -312,7 +326,10 @@ def main(argv: list[str] | None = None) -> int:
         code = handlers[args.command](args)
         sys.stdout.flush()  # (a pipe closed late shows here, not in the interpreter's exit)
         return code
-    except BrokenPipeError:
+    except BrokenPipeError as exc:
+        if not _stdout_is_gone():  # another pipe broke: an error like any other
+            print(f"study: error: {exc}", file=sys.stderr)
+            return 1
         # stdout went away (study ... | head): stop quietly, as command-line tools do; what
         # was written to the run folder stays
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -40,7 +40,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from study.errors import ConfigError, MapError, ProtocolError, StudyError, did_you_mean
+from study.errors import ConfigError, MapError, ProtocolError, did_you_mean
 from study.ics.config import SYNONYMS, ICSConfig, XCSConfig
 from study.load_model import ClockConfig, LoadConfig
 from study.live.input import LiveConfig
@@ -372,10 +372,8 @@ def _condition(reader: _Reader, raw: dict, path: str, defaults: dict[str, Any]) 
     tables["world"] = world
     teaching = tables["teaching"]
     if teaching.teacher.kind is TeacherKind.REPLAY:
-        own = "session" in raw.get("teaching", {}).get("teacher", {})
-        key = f"{path}.teaching.teacher.session" if own else "teaching.teacher.session"
         tables["teaching"] = dataclasses.replace(teaching, teacher=dataclasses.replace(
-            teaching.teacher, session=_resolve_session(reader, teaching.teacher.session, key)))
+            teaching.teacher, session=_resolve_session(reader, teaching.teacher.session)))
     return Condition(name=name, **tables)
 
 
@@ -412,22 +410,17 @@ def _build_over(reader: _Reader, cls: type, table: Any, path: str, base: Any) ->
     return built
 
 
-def _resolve_session(reader: _Reader, spec: str, key_path: str) -> str:
-    """Check a replay teacher's recorded session is there, as the map is; a relative path is
-    resolved against the protocol's folder (else the current directory, as for maps)."""
-    from study.recording.files import locate  # (recording only where a replay is asked for)
-
+def _resolve_session(reader: _Reader, spec: str) -> str:
+    """A replay teacher's recorded session, found as a map is: a relative path from the
+    protocol's folder, else from the current directory; stored absolute once found, so that a
+    run folder's protocol.toml does not depend on where it was run. (Whether it holds taught
+    steps is checked before a run, not here: a finished run's protocol loads without it.)"""
     path = Path(spec)
-    if reader.base_dir is not None and not path.is_absolute() and (reader.base_dir / path).exists():
-        path = (reader.base_dir / path).resolve()
-    try:
-        files = locate(path)
-    except StudyError as exc:
-        reader.fail(key_path, str(exc))  # (it names the path, what was expected and found)
-    if files.events is None:
-        reader.fail(key_path, f"expected a recorded session to replay, found no event table "
-                              f"at {spec}")
-    return str(path)
+    if path.is_absolute():
+        return spec
+    if reader.base_dir is not None and (reader.base_dir / path).exists():
+        return str((reader.base_dir / path).resolve())
+    return str(path.resolve()) if path.exists() else spec
 
 
 def _resolve_map(reader: _Reader, world: WorldConfig, key_path: str) -> WorldConfig:

@@ -435,16 +435,26 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
 
 
 def _check_batch(protocol: Protocol) -> None:
-    """Refuse, before anything runs, conditions that need a person (``study live``)."""
+    """Refuse, before anything runs, conditions that need a person (``study live``) or replay
+    a recorded session that is not there (checked here, not when a protocol loads: a finished
+    run's protocol must still load for its analysis after the session has moved)."""
+    from study.teachers.replay import ReplayTeacher
     from study.teaching import TeacherKind, Timing
 
     for index, condition in enumerate(protocol.conditions):
         teaching = condition.teaching
-        if teaching.timing is not Timing.NONE and teaching.teacher.kind is TeacherKind.JOYSTICK:
+        where = f"{protocol.source or protocol.name}: conditions[{index}] ('{condition.name}')"
+        if teaching.timing is Timing.NONE:
+            continue
+        if teaching.teacher.kind is TeacherKind.JOYSTICK:
             raise StudyError(
-                f"{protocol.source or protocol.name}: conditions[{index}] ('{condition.name}') "
-                f"is taught by teacher kind 'joystick', a person at the controls: run this "
-                f"protocol with 'study live', not 'study run'")
+                f"{where} is taught by teacher kind 'joystick', a person at the controls: run "
+                f"this protocol with 'study live', not 'study run'")
+        if teaching.teacher.kind is TeacherKind.REPLAY:
+            try:
+                ReplayTeacher.recorded(Path(teaching.teacher.session))
+            except StudyError as exc:
+                raise StudyError(f"{where}: teaching.teacher.session: {exc}") from None
 
 
 def _write_session(folder: Path, protocol: Protocol, job: Job, tables: dict) -> None:

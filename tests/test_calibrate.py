@@ -363,23 +363,38 @@ def test_the_replay_teacher_re_applies_a_recorded_persons_teaching(tmp_path):
                                                  "action"])
 
 
-def test_a_replayed_session_is_found_from_the_protocol_and_checked_on_load(tmp_path):
+def test_a_replayed_session_is_found_from_the_protocol_and_checked_before_a_run(tmp_path,
+                                                                             capsys):
     person = Condition(name="person", clock=ClockConfig(available_s=300.0), teaching=TeachingConfig(
         timing=Timing.ANYTIME, budget=10, teacher=TeacherConfig(kind=TeacherKind.HUMAN,
                                                                 human=TRUE)))
     (tmp_path / "study").mkdir()
     build_session(person, 0, run_seed=2, problems=40,
                   plan=RecordingPlan.full(tmp_path / "study", "person__000", rerun=False)).run()
+    build_session(Condition(name="alone"), 0, run_seed=2, problems=5,
+                  plan=RecordingPlan.full(tmp_path / "study", "alone__000", rerun=False)).run()
     protocol = tmp_path / "study" / "replay.toml"
-    text = ('[[conditions]]\nname = "again"\n[conditions.teaching]\ntiming = "pre"\n'
-            'trials = 2\n[conditions.teaching.teacher]\nkind = "replay"\n'
-            'session = "{}"\n')
-    # relative to the protocol's folder, as a map is (the tests run from the repository root)
+    text = ('experiments = 1\nproblems = 4\n[[conditions]]\nname = "again"\n'
+            '[conditions.teaching]\ntiming = "pre"\ntrials = 2\n'
+            '[conditions.teaching.teacher]\nkind = "replay"\nsession = "{}"\n')
+    # relative to the protocol's folder, as a map is (the tests run from the repository root),
+    # and stored absolute
     protocol.write_text(text.format("person__000.events.arrows"))
     teacher = load_protocol(protocol).conditions[0].teaching.teacher
     assert teacher.session == str((tmp_path / "study" / "person__000.events.arrows").resolve())
-    protocol.write_text(text.format("nobody__000.events.arrows"))
-    with pytest.raises(StudyError, match=r"replay.toml, line 8: conditions\[0\]\.teaching\."
-                                         r"teacher\.session: nobody__000.events.arrows: expected "
-                                         r"a session .*, found nothing there$"):
-        load_protocol(protocol)
+    out = ["--out", str(tmp_path / "runs"), "--quiet", "--no-analyze"]
+    assert main(["run", str(protocol), *out]) == 0
+    run = next((tmp_path / "runs").iterdir())
+    # a missing session, or one with nothing taught, is refused before anything runs
+    for name, found in (("nobody__000.events.arrows", "found nothing there"),
+                        ("alone__000.events.arrows", "expected a session with taught steps to "
+                                                     "replay (recorded in full), found none")):
+        protocol.write_text(text.format(name))
+        capsys.readouterr()
+        assert main(["run", str(protocol), *out]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"study: error: {protocol}: conditions[0] ('again'): "
+                              f"teaching.teacher.session: ") and found in err, err
+    # the finished run still analyses after the replayed session has gone
+    (tmp_path / "study" / "person__000.events.arrows").unlink()
+    assert main(["analyze", str(run)]) == 0

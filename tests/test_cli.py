@@ -127,6 +127,13 @@ def test_a_pattern_that_matches_several_runs_takes_the_newest(tmp_path, capsys):
         in captured.out
     assert main(["status", str(older), str(newer)]) == 0
     assert capsys.readouterr().out.startswith(f"{newer}: quickstart, complete")
+    # a folder that is no run ranks below the runs, however new; a run's sessions folder
+    # keeps the protocol's order
+    (tmp_path / "notes").mkdir()
+    assert main(["replay", str(tmp_path / "notes"), str(older), "--check"]) == 0
+    assert f"using the newest, {older}" in capsys.readouterr().err
+    assert main(["replay", str(newer / "sessions"), "--check"]) == 0
+    assert capsys.readouterr().out.startswith("none__000: 4 problems")
     # files are not guessed between
     table = newer / "sessions" / "none__000.events.parquet"
     assert main(["export", str(table), str(table)]) == 2

@@ -69,7 +69,8 @@ def locate(path: Path, session: str | None = None) -> SessionFiles:
                                  f"kind")
         return _files_in(path.parent, _session_of(path))
     folder = path / "sessions" if (path / "sessions").is_dir() else path
-    order = _condition_order(path / "protocol.toml")
+    order = _condition_order((path.parent if folder == path and path.name == "sessions"
+                              else path) / "protocol.toml")
     names = sorted({_session_of(p) for p in folder.iterdir()
                     if p.name.endswith((".rrd", TABLE_SUFFIX, JOURNAL_SUFFIX))},
                    key=lambda name: (order.get(name.rpartition("__")[0], len(order)), name))
@@ -92,7 +93,7 @@ def _condition_order(protocol: Path) -> dict[str, int]:
     try:
         conditions = tomllib.loads(protocol.read_text()).get("conditions", [])
         return {str(c.get("name")): i for i, c in enumerate(conditions) if isinstance(c, dict)}
-    except (OSError, tomllib.TOMLDecodeError, AttributeError):
+    except (OSError, ValueError, TypeError, AttributeError):  # (not a protocol we can read)
         return {}
 
 

@@ -51,6 +51,13 @@ class ReplayTeacher:
     def from_session(cls, path: Path, tables: WorldTables, rng: np.random.Generator
                      ) -> ReplayTeacher:
         """Read the recorded session (a session folder, or its event table)."""
+        return cls(*cls.recorded(path), tables, rng)
+
+    @staticmethod
+    def recorded(path: Path) -> tuple[list[_Taught], list[float], float]:
+        """A recorded session's taught steps, reaction times and share of requests answered;
+        a clear error when ``path`` holds no such session (also used to check a protocol
+        before a run)."""
         from study.recording.files import locate
         from study.recording.table import read_events
 
@@ -59,13 +66,16 @@ class ReplayTeacher:
             raise RunFolderError(f"{path}: expected a recorded event table to replay, found none")
         events = read_events(files.events).table.to_pandas()
         steps = events[(events["kind"] == "step") & (events["who"] == "teacher")]
+        if steps.empty:
+            raise RunFolderError(f"{files.events}: expected a session with taught steps to "
+                                 f"replay (recorded in full), found none")
         taught = [_Taught(float(r.sim_time), int(r.cell), int(r.observation), int(r.action))
                   for r in steps.itertuples()]
         reactions = events.loc[events["kind"].isin(["answer", "intervention"]), "latency_s"]
         requests = int((events["kind"] == "request").sum())
         answered = int((events["kind"] == "answer").sum())
         share = answered / requests if requests else 1.0
-        return cls(taught, [float(x) for x in reactions.dropna()], share, tables, rng)
+        return taught, [float(x) for x in reactions.dropna()], share
 
     def _recorded(self, observation: int, time_s: float) -> _Taught | None:
         taught = self._by_state.get(observation)
