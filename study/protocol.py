@@ -46,7 +46,7 @@ from study.load_model import ClockConfig, LoadConfig
 from study.live.input import LiveConfig
 from study.recording.config import RecordingConfig
 from study.teaching import TeacherConfig, TeacherKind, TeachingConfig
-from study.world import load_map
+from study.world import builtin_maps, load_map
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
@@ -424,11 +424,16 @@ def _resolve_session(reader: _Reader, spec: str) -> str:
 
 
 def _resolve_map(reader: _Reader, world: WorldConfig, key_path: str) -> WorldConfig:
-    """Check the map loads; store a relative map path as resolved against the protocol."""
+    """Check the map loads; store a map file's path absolute: found from the protocol's
+    folder, else from the current directory (a run folder's protocol.toml must not depend on
+    where it was run)."""
     spec = world.map
     path = Path(spec)
-    if reader.base_dir is not None and not path.is_absolute() and (reader.base_dir / path).is_file():
-        spec = str((reader.base_dir / path).resolve())
+    if spec not in builtin_maps() and not path.is_absolute():
+        if reader.base_dir is not None and (reader.base_dir / path).is_file():
+            spec = str((reader.base_dir / path).resolve())
+        elif path.is_file():
+            spec = str(path.resolve())
     try:
         load_map(spec)
     except MapError as exc:

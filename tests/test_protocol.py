@@ -75,6 +75,18 @@ def test_a_map_path_is_relative_to_the_protocol(tmp_path, woods2):
     assert protocol.conditions[0].world.map == str((tmp_path / "maps" / "mine.txt").resolve())
 
 
+def test_a_map_found_from_the_current_folder_is_stored_absolute(tmp_path, woods2, monkeypatch):
+    (tmp_path / "maps").mkdir()
+    (tmp_path / "maps" / "mine.txt").write_text("\n".join(woods2.rows))
+    (tmp_path / "protocols").mkdir()
+    path = tmp_path / "protocols" / "p.toml"
+    path.write_text('[world]\nmap = "maps/mine.txt"\n[[conditions]]\nname = "a"\n')
+    monkeypatch.chdir(tmp_path)
+    # (it was kept relative, so the run folder's protocol.toml loaded only from this folder)
+    stored = load_protocol(path).conditions[0].world.map
+    assert stored == str((tmp_path / "maps" / "mine.txt").resolve())
+
+
 BAD = [
     ('[learner]\nmutaton = 0.1\n[[conditions]]\nname = "a"\n',
      "line 2: learner.mutaton: unknown key (did you mean 'mu'?)"),
