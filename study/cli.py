@@ -19,8 +19,15 @@ from study.errors import StudyError
 DEFAULT_PROTOCOL = "quickstart"
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors in one line like every other error of the command."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="study",
         description="ics-study: the Interactive Classifier System and the teacher's load.",
     )

@@ -60,7 +60,9 @@ def test_bad_arguments_exit_2(capsys):
     with pytest.raises(SystemExit) as info:
         main(["run", "--workers", "zero"])
     assert info.value.code == 2
-    assert "expected an integer, found 'zero'" in capsys.readouterr().err
+    # one line, as every other error (argparse printed its usage lines first)
+    assert capsys.readouterr().err == ("study run: error: argument --workers: expected an "
+                                       "integer, found 'zero' (see 'study run --help')\n")
 
 
 def test_the_installed_command_reports_errors_without_a_traceback(tmp_path):
