@@ -108,6 +108,11 @@ BAD = [
      "line 2: world.map: map 'no/such/map.txt': expected a built-in map name (woods2) or a map "
      "file, found neither"),
     ('name = "x"\n', "conditions: expected at least one [[conditions]] table, found none"),
+    ('[live.input]\npause_button = 0\n[[conditions]]\nname = "a"\n',
+     "line 2: live.input.pause_button: expected a button other than confirm_button's (0), "
+     "found the same"),
+    ('[live.input]\naxis_x = -1\n[[conditions]]\nname = "a"\n',
+     "line 2: live.input.axis_x: expected a device index >= 0, found -1"),
     ('[[conditions]]\nname = "a"\n[[conditions]]\nname = "a"\n',
      "line 4: conditions[1].name: expected a unique name, found 'a' again"),
     ('[[conditions]]\nname = "a"\n[conditions.learner]\nselection = "tournamnet"\n',

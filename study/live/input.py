@@ -100,6 +100,20 @@ class InputConfig:
         if self.hat_settle_s < 0:
             raise ConfigError(f"hat_settle_s: expected a number >= 0, found "
                               f"{self.hat_settle_s!r}")
+        for name in ("axis_x", "axis_y", "confirm_button", "pause_button", "quit_button"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name}: expected a device index >= 0, found "
+                                  f"{getattr(self, name)!r}")
+        if self.axis_x == self.axis_y:
+            raise ConfigError(f"axis_y: expected an axis other than axis_x ({self.axis_x}), "
+                              f"found the same")
+        taken: dict[int, str] = {}  # one button, one command
+        for name in ("confirm_button", "pause_button", "quit_button"):
+            button = getattr(self, name)
+            if button in taken:
+                raise ConfigError(f"{name}: expected a button other than {taken[button]}'s "
+                                  f"({button}), found the same")
+            taken[button] = name
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
