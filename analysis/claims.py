@@ -58,7 +58,7 @@ class EarlyRow:
     p_better: float
 
 
-def _ci95(values: np.ndarray) -> float:
+def ci95(values: np.ndarray) -> float:
     """Half-width of the t-based 95% interval of the mean (NaNs left out)."""
     values = values[~np.isnan(values)]
     if values.size < 2:
@@ -94,7 +94,7 @@ def early_rows(run: Run) -> list[EarlyRow]:
             if len(paired) >= 2:
                 p_better = float(stats.ttest_rel(paired.iloc[:, 0], paired.iloc[:, 1],
                                                  alternative="greater").pvalue)
-        rows.append(EarlyRow(name, trials, float(values.mean()), _ci95(values.to_numpy()),
+        rows.append(EarlyRow(name, trials, float(values.mean()), ci95(values.to_numpy()),
                              ratio, p_better))
     return rows
 

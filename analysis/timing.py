@@ -72,13 +72,13 @@ def condition_table(run: Run, load: pd.DataFrame) -> pd.DataFrame:
         row = {"condition": condition.name, "timing": timing, "budget": budget,
                "teacher": "-" if teaching.timing is Timing.NONE else teaching.teacher.name,
                "early_steps": float(early.mean()),
-               "early_ci": C._ci95(early.to_numpy(dtype=float)),
+               "early_ci": C.ci95(early.to_numpy(dtype=float)),
                "early_own_steps": float(own.mean()) if len(own) else math.nan,
                "part_steps": float(part.mean()) if len(part) else math.nan,
                "last_steps": float(last.mean())}
         for column in LOAD_COLUMNS:
             row[column] = float(sessions[column].mean())
-        row["load_index_ci"] = C._ci95(sessions["load_index"].to_numpy(dtype=float))
+        row["load_index_ci"] = C.ci95(sessions["load_index"].to_numpy(dtype=float))
         rows.append(row)
     return pd.DataFrame(rows)
 

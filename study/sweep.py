@@ -452,7 +452,7 @@ def _check_batch(protocol: Protocol) -> None:
                 f"this protocol with 'study live', not 'study run'")
         if teaching.teacher.kind is TeacherKind.REPLAY:
             try:
-                ReplayTeacher.recorded(Path(teaching.teacher.session))
+                ReplayTeacher.read_session(Path(teaching.teacher.session))
             except StudyError as exc:
                 raise StudyError(f"{where}: teaching.teacher.session: {exc}") from None
 

@@ -69,8 +69,8 @@ def locate(path: Path, session: str | None = None) -> SessionFiles:
                                  f"kind")
         return _files_in(path.parent, _session_of(path))
     folder = path / "sessions" if (path / "sessions").is_dir() else path
-    order = _condition_order((path.parent if folder == path and path.name == "sessions"
-                              else path) / "protocol.toml")
+    run_folder = folder.parent if folder.name == "sessions" else folder
+    order = _condition_order(run_folder / "protocol.toml")
     names = sorted({_session_of(p) for p in folder.iterdir()
                     if p.name.endswith((".rrd", TABLE_SUFFIX, JOURNAL_SUFFIX))},
                    key=lambda name: (order.get(name.rpartition("__")[0], len(order)), name))

@@ -51,10 +51,10 @@ class ReplayTeacher:
     def from_session(cls, path: Path, tables: WorldTables, rng: np.random.Generator
                      ) -> ReplayTeacher:
         """Read the recorded session (a session folder, or its event table)."""
-        return cls(*cls.recorded(path), tables, rng)
+        return cls(*cls.read_session(path), tables, rng)
 
     @staticmethod
-    def recorded(path: Path) -> tuple[list[_Taught], list[float], float]:
+    def read_session(path: Path) -> tuple[list[_Taught], list[float], float]:
         """A recorded session's taught steps, reaction times and share of requests answered;
         a clear error when ``path`` holds no such session (also used to check a protocol
         before a run)."""
