@@ -200,6 +200,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
           f"in {result.seconds:.1f} s{resumed}\n")
     print(format_summary(result.summary))
     print(f"\nResults: {result.folder}")
+    order = {condition.name: rank for rank, condition in enumerate(protocol.conditions)}
+    recorded = sorted((result.folder / "sessions").glob("*.rrd"),
+                      key=lambda rrd: (order.get(rrd.stem.rpartition("__")[0], len(order)),
+                                       rrd.stem))
+    if recorded:
+        names = ", ".join(rrd.stem for rrd in recorded)
+        print(f"Sessions to replay in the Rerun viewer ({names}): "
+              f"study replay {result.folder} --session {recorded[-1].stem}")
     if args.analyze:
         from analysis.report import analyze
 

@@ -23,6 +23,9 @@ def test_run_with_the_embedded_default(tmp_path, capsys):
         assert f"| {condition} | 2 |" in out
     folder = next(tmp_path.iterdir())
     assert f"Results: {folder}" in out
+    # one recorded session per condition, in the protocol's order, and how to open one
+    assert (f"Sessions to replay in the Rerun viewer (none__000, pre-10__000, passive-10__000, "
+            f"anytime-10__000): study replay {folder} --session anytime-10__000") in out
     assert (folder / "problems.parquet").is_file()
     # the run leaves its figures and report, even when too short for moving averages
     assert f"Report and figures: {folder / 'analysis' / 'report.md'}" in out

@@ -167,12 +167,13 @@ def session_status(files: SessionFiles) -> str:
         if log.complete:
             return f"{files.name}: {problems} problems, {steps} steps; the session ended normally"
         return (f"{files.name}: the session was cut short - its record holds {problems} finished "
-                f"problems and {steps} steps")
+                f"problem(s) and {steps} step(s)")
     summary = read_rrd(files.rrd)
     problems = summary.events.get("problem_end", 0)
     if summary.complete:
         return f"{files.name}: {problems} problems; the session ended normally"
-    return f"{files.name}: the session was cut short - its recording holds {problems} problems"
+    return (f"{files.name}: the session was cut short - its recording holds {problems} "
+            f"finished problem(s)")
 
 
 def viewer_command() -> list[str]:
