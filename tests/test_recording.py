@@ -280,6 +280,21 @@ def test_the_real_rerun_viewer_draws_the_world(recorded, tmp_path, capsys):
     assert float(np.all(np.abs(elsewhere - (236, 236, 228)) <= 6, axis=-1).mean()) < 0.05
 
 
+def test_a_screenshot_uses_the_wayland_display_there_is(recorded, tmp_path, monkeypatch, capsys):
+    # Only DISPLAY used to count: a Wayland desktop was sent to xvfb-run (or refused without
+    # it). Here the Wayland display is a name with no compositor behind it, so the real viewer
+    # must be the one that fails, saying so - not xvfb-run rendering it.
+    _, folder = recorded
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.setenv("WAYLAND_DISPLAY", "ics-study-no-compositor")
+    png = tmp_path / "shot.png"
+    assert main(["replay", str(folder), "--screenshot", str(png)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("study: error: the Rerun viewer could not render "), err
+    assert "wayland compositor" in err and "\x1b[" not in err and "WARN" not in err, err
+    assert not png.exists()
+
+
 def test_locate_finds_the_first_recorded_session_of_a_run(recorded):
     _, folder = recorded
     files = locate(folder)

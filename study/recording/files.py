@@ -198,15 +198,17 @@ def open_viewer(rrd: Path) -> subprocess.Popen:
 def screenshot(rrd: Path, png: Path, *, size: str = "1200x760", timeout_s: float = 180.0) -> Path:
     """Render a recording once in the real Rerun viewer and save a screenshot.
 
-    Without a display it runs under ``xvfb-run`` (Debian's ``xvfb``; Vulkan from
-    ``mesa-vulkan-drivers``), with a private ``XDG_RUNTIME_DIR``.
+    Where no window can be shown (:func:`study.display.missing_display`: an X11 or Wayland
+    system with neither display set) it runs under ``xvfb-run`` (Debian's ``xvfb``; Vulkan
+    from ``mesa-vulkan-drivers``); elsewhere on the display there is, X11, Wayland, macOS or
+    Windows. Either way with a private ``XDG_RUNTIME_DIR``.
     """
     # A viewer of its own on a free port: on the default port (9876) a viewer already open, or
     # anything else listening there, would be handed the recording and nothing rendered here.
     command = [*viewer_command(), "--port", "auto", "--window-size", size, "--screenshot-to",
                str(png), str(rrd)]
     env = dict(os.environ)
-    if not env.get("DISPLAY"):
+    if missing_display() is not None:
         xvfb = shutil.which("xvfb-run")
         if xvfb is None:
             raise RunFolderError("a screenshot needs a display or xvfb-run (Debian: apt-get "
@@ -225,9 +227,20 @@ def screenshot(rrd: Path, png: Path, *, size: str = "1200x760", timeout_s: float
     finally:
         shutil.rmtree(runtime, ignore_errors=True)
     if done.returncode != 0 or not png.is_file():
-        tail = (done.stderr or done.stdout).strip().splitlines()[-3:]
-        raise RunFolderError(f"the Rerun viewer could not render {rrd}: {' / '.join(tail)}")
+        raise RunFolderError(f"the Rerun viewer could not render {rrd}: "
+                             f"{_viewer_failure(done.stderr or done.stdout)}")
     return png
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
+def _viewer_failure(output: str) -> str:
+    """What a failed viewer said: its error lines (its log's colours taken out), else the last
+    lines of its output - not the warnings it prints on every start."""
+    lines = [line.strip() for line in _ANSI.sub("", output).strip().splitlines() if line.strip()]
+    errors = [line for line in lines if line.startswith("Error") or " ERROR " in line]
+    return " / ".join(errors or lines[-3:]) or "no output"
 
 
 def export_events(files: SessionFiles, fmt: str, out: Path | None = None) -> Path:
