@@ -126,9 +126,9 @@ def _markdown(run: Run, summary: pd.DataFrame, early: list[C.EarlyRow], spread: 
                   "| condition | by | problem 0 | 100 | 500 | 1000 | beyond 1000 |",
                   "|---|---|---:|---:|---:|---:|---:|"]
         for r in spread.itertuples():
-            lines.append(f"| {r.condition} | {'macroclassifiers' if r.by == 'macro' else 'numerosity'}"
-                         f" | {r.at_0:.0%} | {r.at_100:.0%} | {r.at_500:.0%} | {r.at_1000:.0%} | "
-                         f"{r.beyond_1000:.0%} |")
+            by = "macroclassifiers" if r.by == "macro" else "numerosity"
+            lines.append(f"| {r.condition} | {by} | {r.at_0:.0%} | {r.at_100:.0%} | "
+                         f"{r.at_500:.0%} | {r.at_1000:.0%} | {r.beyond_1000:.0%} |")
         lines += [""]
     lines += extra
     lines += ["## Figures", ""]

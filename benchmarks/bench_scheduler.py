@@ -142,12 +142,14 @@ def main() -> None:
         return f"median {np.median(ratio):.2f}, range {ratio.min():.2f}-{ratio.max():.2f}"
 
     print(f"Woods2, N = 800, {args.problems} problems, {args.repeats} rounds (best):")
-    print(f"  bare step API loop                                   {bare_rate.max():10,.0f} steps/s")
+    print(f"  bare step API loop                                   {bare_rate.max():10,.0f} "
+          "steps/s")
     print(f"  taught inline, the same person without the scheduler {inline_rate.max():9,.0f} "
           f"steps/s  ({inline_taught[0]} taught steps)")
     print(f"  scheduled, simulated human in anytime teaching       {judged_rate.max():10,.0f} "
           f"steps/s  ({interventions[0]} interventions)")
-    print(f"  scheduled, a teacher who never steps in              {quiet_rate.max():10,.0f} steps/s")
+    print(f"  scheduled, a teacher who never steps in              {quiet_rate.max():10,.0f} "
+          "steps/s")
     print(f"  scheduled (simulated human) / bare, per round: {ratios(judged_rate, bare_rate)}"
           f"   (target: >= 0.33)")
     print(f"  scheduled (simulated human) / taught inline, per round: "

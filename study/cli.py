@@ -334,9 +334,9 @@ def _stdout_is_gone() -> bool:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``study`` command; returns the exit code."""
     args = _parser().parse_args(argv)
-    handlers = {"run": _cmd_run, "status": _cmd_status, "analyze": _cmd_analyze, "replay": _cmd_replay,
-                "export": _cmd_export, "live": _cmd_live, "calibrate": _cmd_calibrate,
-                "map": _cmd_map_info}
+    handlers = {"run": _cmd_run, "status": _cmd_status, "analyze": _cmd_analyze,
+                "replay": _cmd_replay, "export": _cmd_export, "live": _cmd_live,
+                "calibrate": _cmd_calibrate, "map": _cmd_map_info}
     try:
         code = handlers[args.command](args)
         sys.stdout.flush()  # (a pipe closed late shows here, not in the interpreter's exit)

@@ -32,7 +32,8 @@ class RunFolderError(StudyError):
     """A run folder that is missing, incomplete or not a run folder."""
 
 
-def did_you_mean(word: str, choices: Iterable[str], aliases: Mapping[str, str] | None = None) -> str:
+def did_you_mean(word: str, choices: Iterable[str],
+                 aliases: Mapping[str, str] | None = None) -> str:
     """Return ``" (did you mean 'x'?)"`` for the closest choice, or ``""`` when none is close.
 
     ``aliases`` maps other names people use (``mutation``) to a choice (``mu``); a word close to

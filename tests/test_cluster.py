@@ -40,7 +40,8 @@ def cluster(tmp_path_factory):
     scheduler = subprocess.Popen(
         # no dashboard; its HTTP server (health checks) on a free port, not on 8787
         [DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-         "--dashboard-address", "127.0.0.1:0", "--scheduler-file", scheduler_file], stdout=logs[0], stderr=subprocess.STDOUT)
+         "--dashboard-address", "127.0.0.1:0", "--scheduler-file", scheduler_file],
+        stdout=logs[0], stderr=subprocess.STDOUT)
     workers = subprocess.Popen(
         [DASK, "worker", "--scheduler-file", scheduler_file, "--nworkers", "2", "--nthreads",
          "1", "--no-dashboard", "--host", "127.0.0.1"], stdout=logs[1],

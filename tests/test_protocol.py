@@ -170,4 +170,5 @@ def test_a_named_teacher_changed_to_another_kind_goes_by_its_kind(tmp_path):
 def test_a_missing_protocol_file(tmp_path, capsys):
     assert main(["run", str(tmp_path / "nope.toml")]) == 2
     err = capsys.readouterr().err
-    assert "nope.toml': expected a TOML file or a built-in protocol (quickstart), found neither" in err
+    assert ("nope.toml': expected a TOML file or a built-in protocol (quickstart), found "
+            "neither") in err

@@ -76,7 +76,8 @@ def test_sensor_bits_are_clockwise_from_north(woods2):
     # W (0,2) '.', NW (14,2) '.'.
     tables = grid_tables(woods2)
     cell = woods2.cell(0, 3)
-    assert sensor_string(int(tables.sensors[cell])) == "000" "000" "000" "000" "110" "011" "000" "000"
+    assert sensor_string(int(tables.sensors[cell])) == \
+        "000" "000" "000" "000" "110" "011" "000" "000"
 
 
 def test_moving_into_rock_stays_and_costs_a_step(woods2):
@@ -150,8 +151,10 @@ def test_builtin_and_file_maps_agree(woods2, tmp_path):
         ("..F\n.X.\n", "line 2, column 2: unknown cell 'X', expected one of . O Q F G"),
         ("...\n.O.\n", "expected at least one food cell ('F' or 'G'), found none"),
         ("OFO\nQQQ\n", "expected at least one blank cell ('.'), found none"),
-        ("# wrap: no\nF.O..\nOOO..\n", "line 2, column 4: food is unreachable from this blank cell (4 blank cell(s) in all)"),
-        ("# wrap: maybe\n.F.\n", "line 1: expected '# wrap: yes' or '# wrap: no', found '# wrap: maybe'"),
+        ("# wrap: no\nF.O..\nOOO..\n",
+         "line 2, column 4: food is unreachable from this blank cell (4 blank cell(s) in all)"),
+        ("# wrap: maybe\n.F.\n",
+         "line 1: expected '# wrap: yes' or '# wrap: no', found '# wrap: maybe'"),
         ("# only comments\n", "expected rows of cells"),
     ],
 )

@@ -429,8 +429,9 @@ class XCS:
                              f"macroclassifiers; trim() or a larger N first")
         care, value = self.parse_condition(condition)
         n = self.macro_size
-        same = np.flatnonzero((self._pop_i[K.CARE, :n] == care) & (self._pop_i[K.VALUE, :n] == value)
-                              & (self._pop_i[K.ACTION, :n] == action))
+        pop = self._pop_i
+        same = np.flatnonzero((pop[K.CARE, :n] == care) & (pop[K.VALUE, :n] == value)
+                              & (pop[K.ACTION, :n] == action))
         if same.size:
             raise ValueError(f"classifier {condition}:{action} is already in the population "
                              f"(index {same[0]})")

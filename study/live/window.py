@@ -85,7 +85,8 @@ class Window:
             fade = max(0.2, 1.0 - age / TRAIL)
             colour = tuple(int(ANIMAT_COLOUR[i] * fade + CELL_COLOURS["."][i] * (1 - fade))
                            for i in range(3))
-            centre = (origin[0] + c * cell_px + cell_px // 2, origin[1] + r * cell_px + cell_px // 2)
+            centre = (origin[0] + c * cell_px + cell_px // 2,
+                      origin[1] + r * cell_px + cell_px // 2)
             pygame.draw.circle(s, colour, centre, max(3, cell_px // 6))
         r, c = grid.position(view.cell)
         centre = (origin[0] + c * cell_px + cell_px // 2, origin[1] + r * cell_px + cell_px // 2)

@@ -14,11 +14,11 @@ step              ``cell`` (where the animat acted), ``observation`` (its sensor
                   ``covered`` (classifiers made by covering in this step)
 problem_end       ``detail`` (phase: teach, explore, exploit), ``cell`` (the start cell),
                   ``start_s`` (when it started), ``steps``, ``food``, ``value`` (system
-                  error), ``taught``,
-                  ``requests``, ``answered``, ``missed``, ``interventions``, ``macro``, ``micro``, ``taught_macro``, ``descended_macro``,
-                  ``taught_micro``, ``descended_micro``, ``covered``, ``ga_runs``,
-                  ``deleted``, ``subsumed`` (the last four: the problem's covering, GA and
-                  deletion summary)
+                  error), ``taught``, ``requests``, ``answered``, ``missed``,
+                  ``interventions``, ``macro``, ``micro``, ``taught_macro``,
+                  ``descended_macro``, ``taught_micro``, ``descended_micro``, ``covered``,
+                  ``ga_runs``, ``deleted``, ``subsumed`` (the last four: the problem's
+                  covering, GA and deletion summary)
 mode              ``detail``: teaching or autonomous (the ICS mode)
 metric            ``detail``: the metric's name (the teacher's load so far), ``value``
 teacher_state     ``state``: away, watching, waiting, responding, teaching

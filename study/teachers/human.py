@@ -25,7 +25,8 @@ class ReactionModel(enum.Enum):
     """The distribution of reaction times."""
 
     LOGNORMAL = "lognormal"  #: median ``rt_median_s``, log-sd ``rt_log_sd``
-    EX_GAUSSIAN = "ex_gaussian"  #: normal(``exg_mu_s``, ``exg_sigma_s``) + exponential(``exg_tau_s``)
+    #: normal(``exg_mu_s``, ``exg_sigma_s``) + exponential(``exg_tau_s``)
+    EX_GAUSSIAN = "ex_gaussian"
     FIXED = "fixed"  #: always ``rt_median_s`` (for hand-checked scenarios)
 
 

@@ -51,7 +51,8 @@ class OracleTeacher(MachineTiming):
 
 
 class NoisyOracleTeacher(OracleTeacher):
-    """An oracle that makes a wrong move (not on a shortest path) with probability ``error_rate``."""
+    """An oracle that makes a wrong move (off every shortest path) with probability
+    ``error_rate``."""
 
     name = "noisy-oracle"
 

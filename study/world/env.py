@@ -47,7 +47,8 @@ class Woods:
         return int(self._free[self.rng.integers(self._free.size)])
 
     def reset(self, cell: int | None = None) -> int:
-        """Start a new problem on ``cell`` (default: a random blank cell); return the observation."""
+        """Start a new problem on ``cell`` (default: a random blank cell); return the
+        observation."""
         self.cell = self.draw_start() if cell is None else cell
         self.steps = 0
         return self._sensors[self.cell]
