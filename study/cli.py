@@ -352,6 +352,13 @@ def main(argv: list[str] | None = None) -> int:
     except StudyError as exc:
         print(f"study: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except OSError as exc:
+        # A file that cannot be written or read (a missing folder, a folder where a file was
+        # meant, no space, no permission): the system's words, with the path, in one line.
+        where = " -> ".join(str(name) for name in (exc.filename, exc.filename2) if name)
+        reason = exc.strerror or str(exc)
+        print(f"study: error: {where + ': ' if where else ''}{reason}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt as exc:
         folder = getattr(exc, "folder", None)
         if folder is not None:  # a sweep: say how to pick it up again

@@ -200,3 +200,15 @@ def test_a_viewer_to_spawn_needs_a_display(tmp_path, capsys, monkeypatch):
     assert main(["run", "--viewer", "--out", str(tmp_path), "--problems", "4"]) == 2
     assert "--viewer cannot open a Rerun viewer window" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())  # refused before a run folder was made
+
+
+def test_a_file_that_cannot_be_written_ends_in_one_line(tmp_path, capsys):
+    occupied = tmp_path / "a-file"
+    occupied.write_text("not a folder")
+    code = main(["run", "--out", str(occupied), "--experiments", "1", "--problems", "5",
+                 "--quiet", "--no-analyze"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith(f"study: error: {occupied}") and "Not a directory" in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert occupied.read_text() == "not a folder"

@@ -302,3 +302,27 @@ def test_locate_finds_the_first_recorded_session_of_a_run(recorded):
     with pytest.raises(RunFolderError, match="expected a session"):
         locate(folder / "nothing-here")
     assert EVENT_SCHEMA.field("prediction").type == pa.list_(pa.float64())
+
+
+def test_export_never_overwrites_the_recording_and_names_a_bad_out(recorded, tmp_path, capsys):
+    _, folder = recorded
+    table = folder / "anytime__000.events.parquet"
+    before = table.read_bytes()
+    # --out naming the session's own files: refused, nothing written
+    for own in (table, folder / "anytime__000.rrd"):
+        assert main(["export", str(folder), "--format", "csv", "--out", str(own)]) == 2
+        err = capsys.readouterr().err
+        assert f"--out {own}: that is the session's own recording" in err, err
+    assert table.read_bytes() == before
+    # the default Parquet export goes beside the table, not over it
+    assert main(["export", str(folder), "--format", "parquet"]) == 0
+    assert f"wrote {folder / 'anytime__000.export.parquet'}" in capsys.readouterr().out
+    assert table.read_bytes() == before
+    exported = pd.read_parquet(folder / "anytime__000.export.parquet")
+    assert exported.equals(read_events(table).table.to_pandas())
+    # an --out that cannot be written: one line each, no traceback
+    assert main(["export", str(folder), "--out", str(tmp_path / "no-such" / "x.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "expected an existing folder to write into" in err and "Traceback" not in err
+    assert main(["export", str(folder), "--out", str(tmp_path)]) == 2
+    assert "expected a file to write, found a folder" in capsys.readouterr().err

@@ -243,13 +243,35 @@ def _viewer_failure(output: str) -> str:
     return " / ".join(errors or lines[-3:]) or "no output"
 
 
+def _recorded_files(files: SessionFiles) -> list[Path]:
+    """The files of a session's recording: its folder's ``NAME.*`` (event table, journal, .rrd,
+    and in a run folder the problems and load tables), the default exports excepted."""
+    folders = {path.parent for path in (files.rrd, files.events) if path is not None}
+    exports = {f"{files.name}.events.csv", f"{files.name}.export.parquet"}
+    return [path.resolve() for folder in folders for path in folder.glob(f"{files.name}.*")
+            if path.is_file() and path.name not in exports]
+
+
 def export_events(files: SessionFiles, fmt: str, out: Path | None = None) -> Path:
-    """Write the session's event table as CSV or Parquet; return where."""
+    """Write the session's event table as CSV or Parquet; return where.
+
+    By default beside the session as ``NAME.events.csv`` or, since ``NAME.events.parquet`` is
+    the recording itself, ``NAME.export.parquet``; never over a file of the recording.
+    """
     if files.events is None:
         raise RunFolderError(f"session {files.name}: expected an event table "
                              f"({files.name}{TABLE_SUFFIX}), found none")
+    target = out or files.events.with_name(f"{files.name}.events.csv" if fmt == "csv" else
+                                           f"{files.name}.export.parquet")
+    if target.is_dir():
+        raise RunFolderError(f"--out {target}: expected a file to write, found a folder")
+    if not target.parent.is_dir():
+        raise RunFolderError(f"--out {target}: expected an existing folder to write into, "
+                             f"found no {target.parent}")
+    if target.resolve() in _recorded_files(files):
+        raise RunFolderError(f"--out {target}: that is the session's own recording; expected "
+                             f"another file (nothing was written)")
     log = read_events(files.events)
-    target = out or files.events.with_name(f"{files.name}.events.{fmt}")
     if fmt == "parquet":
         import pyarrow.parquet as pq
 
