@@ -155,6 +155,17 @@ def is_done(folder: Path, protocol: Protocol, job: Job) -> bool:
                                          job.experiment))
 
 
+def _intact(folder: Path, protocol: Protocol, job: Job) -> bool:
+    """Whether a finished session's tables can be read (their Parquet footers), so that a
+    resume runs again a session whose file was cut or damaged since."""
+    for table in TABLES:
+        try:
+            pq.read_metadata(session_path(folder, protocol, job, table))
+        except (OSError, pa.ArrowException):
+            return False
+    return True
+
+
 def recording_plan(protocol: Protocol, job: Job, folder: Path,
                    viewer: str | None = None) -> RecordingPlan:
     """What a session of the sweep records (``[recording]``), and where its files go."""
@@ -214,8 +225,12 @@ def open_run_folder(folder: Path, protocol: Protocol) -> None:
     resolved = dump_protocol(protocol)
     existing = folder / "protocol.toml"
     if existing.is_file():
-        differences = _differences(tomllib.loads(existing.read_text()),
-                                   tomllib.loads(resolved))
+        try:
+            held = tomllib.loads(existing.read_text())
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise RunFolderError(f"{existing}: expected the run's resolved protocol (TOML), "
+                                 f"found a damaged file ({exc}); run into a new folder") from None
+        differences = _differences(held, tomllib.loads(resolved))
         if differences:
             # the broadest first (the protocol's name before one condition's learner setting)
             differences.sort(key=lambda text: text.split(":")[0].count(".") +
@@ -364,7 +379,14 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     open_run_folder(folder, protocol)
     _clean_temporaries(folder)
     everything = jobs(protocol)
-    todo = [job for job in everything if not is_done(folder, protocol, job)]
+    done = {job for job in everything if is_done(folder, protocol, job)}
+    damaged = [job for job in everything if job in done and not _intact(folder, protocol, job)]
+    if damaged:
+        names = ", ".join(session_name(protocol.conditions[job.condition].name, job.experiment)
+                          for job in damaged[:5]) + (" ..." if len(damaged) > 5 else "")
+        print(f"{protocol.name}: {len(damaged)} finished session(s) with an unreadable table, "
+              f"run again: {names}", file=sys.stderr)
+    todo = [job for job in everything if job not in done or job in damaged]
     skipped = len(everything) - len(todo)
     record = _read_record(folder)
     record.update({

@@ -181,6 +181,25 @@ def test_a_resumed_folder_reruns_only_what_is_missing_and_drops_half_written_fil
     assert run_protocol(small_protocol(), run_dir=folder, progress=False).skipped == 6
 
 
+def test_a_resume_runs_again_a_session_whose_table_was_damaged(tmp_path, capsys):
+    folder = tmp_path / "run"
+    run_protocol(small_protocol(), run_dir=folder, progress=False)
+    complete = {t: (folder / f"{t}.parquet").read_bytes() for t in ("problems", "events", "load")}
+    damaged = folder / "sessions" / "a__001.parquet"
+    damaged.write_bytes(damaged.read_bytes()[:100])  # cut short after it was written
+    result = run_protocol(small_protocol(), run_dir=folder, progress=False)
+    assert "1 finished session(s) with an unreadable table, run again: a__001" in \
+        capsys.readouterr().err
+    assert result.skipped == 5
+    for table, content in complete.items():
+        assert (folder / f"{table}.parquet").read_bytes() == content
+    # a damaged protocol.toml is named, not a traceback
+    (folder / "protocol.toml").write_text((folder / "protocol.toml").read_text()[:40])
+    with pytest.raises(RunFolderError, match="protocol.toml: expected the run's resolved "
+                                             "protocol \\(TOML\\), found a damaged file"):
+        run_protocol(small_protocol(), run_dir=folder, progress=False)
+
+
 def test_only_a_few_sessions_are_in_flight_at_once(tmp_path):
     # The sweep never holds the whole sweep: it keeps about two sessions per worker submitted
     # and takes each result off the executor as it completes.
