@@ -323,24 +323,35 @@ def parse_protocol(text: str, *, source: str, base_dir: Path | None = None,
 
 def _teacher_preset(reader: _Reader, name: str, table: dict) -> TeacherConfig:
     """``[teachers.NAME]``, or ``file = "..."``: the ``[teachers.X]`` of a TOML file (such as
-    the one ``study calibrate`` writes), relative to the protocol."""
+    the one ``study calibrate`` writes), relative to the protocol. A mistake inside that file is
+    reported against that file, its line and key."""
     path = f"teachers.{name}"
-    if "file" in table:
-        extra = sorted(set(table) - {"file"})
-        if extra:
-            reader.fail(f"{path}.{extra[0]}", "expected only 'file' beside a teacher file")
-        spec = Path(table["file"])
-        if reader.base_dir is not None and not spec.is_absolute():
-            spec = reader.base_dir / spec
-        try:
-            found = tomllib.loads(spec.read_text()).get("teachers", {})
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            reader.fail(f"{path}.file", f"expected a readable teacher file, found {exc}")
-        if len(found) != 1:
-            reader.fail(f"{path}.file", f"expected one [teachers.X] table in {spec}, found "
-                        f"{len(found)}")
-        table = next(iter(found.values()))
-    return reader.build(TeacherConfig, {"label": name, **table}, path)
+    if "file" not in table:
+        return reader.build(TeacherConfig, {"label": name, **table}, path)
+    extra = sorted(set(table) - {"file"})
+    if extra:
+        reader.fail(f"{path}.{extra[0]}", "expected only 'file' beside a teacher file")
+    if not isinstance(table["file"], str):
+        reader.fail(f"{path}.file", f"expected a file name (a string), found "
+                    f"{_describe(table['file'])}")
+    spec = Path(table["file"])
+    if reader.base_dir is not None and not spec.is_absolute():
+        spec = reader.base_dir / spec
+    try:
+        text = spec.read_text()
+        found = tomllib.loads(text).get("teachers")
+    except (OSError, UnicodeDecodeError) as exc:
+        reader.fail(f"{path}.file", f"expected a readable teacher file, found {exc}")
+    except tomllib.TOMLDecodeError as exc:
+        reader.fail(f"{path}.file", f"{spec}: not valid TOML: {exc}")
+    if not isinstance(found, dict) or len(found) != 1 or \
+            not isinstance(next(iter(found.values())), dict):
+        reader.fail(f"{path}.file", f"expected one [teachers.X] table in {spec}, found "
+                    f"{_describe(found) if found is not None else 'none'}")
+    (inner, teacher), = found.items()
+    # the file's own reader: its messages name the file, its line and its key
+    return _Reader(str(spec), text, spec.parent).build(
+        TeacherConfig, {"label": name, **teacher}, f"teachers.{inner}")
 
 
 def _table_type(key: str) -> type:

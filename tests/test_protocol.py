@@ -151,6 +151,33 @@ def test_a_teacher_preset_must_exist(tmp_path):
         load_protocol(path)
 
 
+USES_FILE = '[teachers.x]\nfile = {file}\n[[conditions]]\nname = "a"\n'
+
+
+@pytest.mark.parametrize(("file", "content", "fragment"), [
+    ("5", None, "p.toml, line 2: teachers.x.file: expected a file name (a string), found an "
+                "integer 5"),
+    ('"t.toml"', b"\xff\xfe[teachers.p]\n", "p.toml, line 2: teachers.x.file: expected a "
+                                             "readable teacher file"),
+    ('"t.toml"', b"teachers = 5\n", "expected one [teachers.X] table in "),
+    ('"t.toml"', b'[teachers]\np = "oracle"\n', "expected one [teachers.X] table in "),
+    ('"t.toml"', b"[teachers.p\n", "t.toml: not valid TOML: "),
+    # a mistake inside the teacher file names that file, its line and its key
+    ('"t.toml"', b'# fitted\n[teachers.p]\nkind = "bogus"\n',
+     "t.toml, line 3: teachers.p.kind: expected one of"),
+    ('"t.toml"', b'[teachers.p]\nfile = "other.toml"\n', "t.toml, line 2: teachers.p.file: "
+                                                          "unknown key"),
+])
+def test_a_teacher_file_that_is_wrong_is_named(tmp_path, file, content, fragment):
+    if content is not None:
+        (tmp_path / "t.toml").write_bytes(content)
+    path = tmp_path / "p.toml"
+    path.write_text(USES_FILE.format(file=file))
+    with pytest.raises(ProtocolError) as info:
+        load_protocol(path)
+    assert fragment in str(info.value)
+
+
 def test_a_named_teacher_changed_to_another_kind_goes_by_its_kind(tmp_path):
     path = tmp_path / "p.toml"
     path.write_text(
