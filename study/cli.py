@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import re
 import select
@@ -78,7 +79,7 @@ def _parser() -> argparse.ArgumentParser:
                          help="a run folder made by 'study run' (of several, the newest)")
     analyze.add_argument("--out", type=Path, default=None,
                          help="where to write (default: RUN_DIR/analysis)")
-    analyze.add_argument("--target-steps", type=float, default=None,
+    analyze.add_argument("--target-steps", type=_positive_float, default=None,
                          help="early steps to food to find the cheapest timing and budget for "
                               "(default: 25%% fewer than no teaching)")
 
@@ -142,6 +143,16 @@ def _positive_int(text: str) -> int:
     value = _int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, found {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, found '{text}'") from None
+    if not 0 < value < math.inf:
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, found {text}")
     return value
 
 

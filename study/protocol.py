@@ -233,6 +233,8 @@ class _Reader:
         if hint is float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 self.fail(path, f"expected a number, found {_describe(value)}")
+            if value != value:  # (TOML has nan, but no setting means anything by it)
+                self.fail(path, "expected a number, found nan")
             return float(value)
         if hint is str:
             if not isinstance(value, str):

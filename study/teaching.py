@@ -14,6 +14,7 @@ The timings of the paper (section 3.4), each run by the load model's scheduler
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -140,8 +141,10 @@ class TeachingConfig:
         if self.timing in (Timing.PASSIVE, Timing.ANYTIME) and self.budget < 1:
             raise ConfigError(f"budget: expected at least 1 for timing '{self.timing.value}', "
                               f"found {self.budget}")
-        if not self.patience_s > 0:
-            raise ConfigError(f"patience_s: expected a number > 0, found {self.patience_s!r}")
+        if not 0 < self.patience_s < math.inf:
+            # (an endless patience would hold the robot for ever on a request nobody answers)
+            raise ConfigError(f"patience_s: expected a finite number > 0, found "
+                              f"{self.patience_s!r}")
         if not 0.0 <= self.confidence <= 1.0:
             raise ConfigError(f"confidence: expected a number in [0, 1], found "
                               f"{self.confidence!r}")

@@ -212,3 +212,11 @@ def test_a_file_that_cannot_be_written_ends_in_one_line(tmp_path, capsys):
     assert err.startswith(f"study: error: {occupied}") and "Not a directory" in err, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert occupied.read_text() == "not a folder"
+
+
+@pytest.mark.parametrize("value", ["nan", "-5", "inf", "many"])
+def test_analyze_takes_a_target_that_can_be_reached(tmp_path, capsys, value):
+    with pytest.raises(SystemExit) as exit_:
+        main(["analyze", str(tmp_path), f"--target-steps={value}"])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and "argument --target-steps: expected a" in err, err

@@ -120,6 +120,18 @@ BAD = [
      "string 'tournamnet' (did you mean 'tournament'?)"),
     ('[[conditions]]\nname = "has space"\n', "line 2: conditions[0].name: expected letters"),
     ('[[conditions]\nname = "a"\n', "not valid TOML: Expected ']]' at the end of an array"),
+    # nan is no setting; inf only where it means something (these stalled or broke a run)
+    ('[live.input]\ndwell_s = nan\n[[conditions]]\nname = "a"\n',
+     "line 2: live.input.dwell_s: expected a number, found nan"),
+    ('[teaching]\ntiming = "passive"\nbudget = 5\npatience_s = inf\n'
+     '[[conditions]]\nname = "a"\n',
+     "line 4: teaching.patience_s: expected a finite number > 0, found inf"),
+    ('[clock]\nstep_s = inf\n[[conditions]]\nname = "a"\n',
+     "line 2: clock.step_s: expected a finite number > 0, found inf"),
+    ('[load]\nw_physical = inf\n[[conditions]]\nname = "a"\n',
+     "line 2: load.w_physical: expected a finite number >= 0, found inf"),
+    ('[teaching.teacher.human]\nrt_median_s = inf\n[[conditions]]\nname = "a"\n',
+     "line 2: teaching.teacher.human.rt_median_s: expected a finite number, found inf"),
 ]
 
 
@@ -139,6 +151,15 @@ def test_bad_protocols_fail_with_file_line_key_expected_and_found(tmp_path, caps
     assert err.startswith("study: error: ") and fragment in err
     assert "Traceback" not in err
     assert not (tmp_path / "runs").exists()
+
+
+def test_infinity_is_taken_where_it_means_something(tmp_path):
+    path = tmp_path / "p.toml"
+    path.write_text('[clock]\navailable_s = inf\n[teaching.teacher.human]\nwatch_mean_s = inf\n'
+                    'vigilance_tau_s = inf\n[[conditions]]\nname = "a"\n')
+    condition = load_protocol(path).conditions[0]
+    assert condition.clock.available_s == float("inf")
+    assert condition.teaching.teacher.human.vigilance_tau_s == float("inf")
 
 
 def test_a_teacher_preset_must_exist(tmp_path):

@@ -95,11 +95,10 @@ class InputConfig:
         if not 0.0 <= self.release_zone <= self.dead_zone:
             raise ConfigError(f"release_zone: expected a number in [0, dead_zone = "
                               f"{self.dead_zone}], found {self.release_zone!r}")
-        if self.dwell_s < 0:
-            raise ConfigError(f"dwell_s: expected a number >= 0, found {self.dwell_s!r}")
-        if self.hat_settle_s < 0:
-            raise ConfigError(f"hat_settle_s: expected a number >= 0, found "
-                              f"{self.hat_settle_s!r}")
+        for name in ("dwell_s", "hat_settle_s"):
+            if not 0 <= getattr(self, name) < math.inf:
+                raise ConfigError(f"{name}: expected a finite number >= 0, found "
+                                  f"{getattr(self, name)!r}")
         for name in ("axis_x", "axis_y", "confirm_button", "pause_button", "quit_button"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name}: expected a device index >= 0, found "

@@ -86,6 +86,10 @@ class HumanFactors:
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"{name}: expected a number >= 0, found "
                                   f"{getattr(self, name)!r}")
+        for name in ("rt_median_s", "rt_log_sd", "exg_mu_s", "exg_sigma_s", "exg_tau_s",
+                     "audible_extra_s", "dwell_log_sd"):
+            if math.isinf(getattr(self, name)):  # (a reaction that never comes stalls the clock)
+                raise ConfigError(f"{name}: expected a finite number, found inf")
         for name in shares:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{name}: expected a probability in [0, 1], found "
