@@ -129,7 +129,8 @@ def _parser() -> argparse.ArgumentParser:
                            help="session folders, event tables, or run folders")
     calibrate.add_argument("--out", type=Path, default=Path("calibrated-teacher.toml"),
                            help="the teacher configuration to write")
-    calibrate.add_argument("--name", default="calibrated", help="the teacher's name")
+    calibrate.add_argument("--name", type=_teacher_name, default="calibrated",
+                           help="the teacher's name (letters, digits, '_', '-')")
 
     maps = commands.add_parser("map", help="inspect maps")
     map_commands = maps.add_subparsers(dest="map_command", required=True, metavar="SUBCOMMAND")
@@ -154,6 +155,13 @@ def _positive_float(text: str) -> float:
     if not 0 < value < math.inf:
         raise argparse.ArgumentTypeError(f"expected a finite number > 0, found {text}")
     return value
+
+
+def _teacher_name(text: str) -> str:
+    # written as the bare key of [teachers.NAME]: a '.', a space or a quote would change or break it
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", text):
+        raise argparse.ArgumentTypeError(f"expected letters, digits, '_' or '-', found '{text}'")
+    return text
 
 
 def _non_negative_int(text: str) -> int:
@@ -308,6 +316,9 @@ def _cmd_live(args: argparse.Namespace) -> int:
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from study.calibrate import calibrate
 
+    if args.out.is_dir() or not args.out.parent.is_dir():  # (said before the fit, not after)
+        raise StudyError(f"--out {args.out}: expected a file in an existing folder, found "
+                         f"{'a folder' if args.out.is_dir() else f'no folder {args.out.parent}'}")
     result = calibrate(args.sessions)
     print(result.report())
     args.out.write_text(result.toml(args.name))

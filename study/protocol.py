@@ -485,6 +485,17 @@ def load_protocol(spec: str | Path) -> Protocol:
 # writing the resolved protocol back as TOML
 
 
+_TOML_ESCAPES = {"\\": "\\\\", '"': '\\"', "\n": "\\n", "\t": "\\t", "\r": "\\r"}
+
+
+def _toml_char(char: str) -> str:
+    """One character of a TOML basic string: control characters must be escaped (a raw one
+    made the run folder's protocol.toml unreadable)."""
+    if char in _TOML_ESCAPES:
+        return _TOML_ESCAPES[char]
+    return f"\\u{ord(char):04x}" if char < " " or char == "\x7f" else char
+
+
 def _toml_value(value: Any) -> str:
     if isinstance(value, enum.Enum):
         return f'"{_enum_text(value)}"'
@@ -493,8 +504,7 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, (int, float)):
         return repr(value)
     if isinstance(value, str):
-        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
-        return f'"{escaped}"'
+        return '"' + "".join(_toml_char(c) for c in value) + '"'
     if isinstance(value, tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     raise TypeError(f"cannot write {value!r} as TOML")

@@ -324,6 +324,24 @@ def test_the_calibrated_teacher_is_used_by_a_simulated_protocol(generated, tmp_p
     assert math.isfinite(loaded.human.watch_mean_s)
 
 
+@pytest.mark.parametrize(("extra", "fragment"), [
+    (["--name", "bad name"], "argument --name: expected letters, digits, '_' or '-', found 'bad "
+                             "name'"),
+    (["--name", "a.b"], "argument --name: expected letters, digits"),  # would nest the table
+    (["--out", "{tmp}/no-such/t.toml"], "expected a file in an existing folder, found no folder"),
+    (["--out", "{tmp}"], "expected a file in an existing folder, found a folder"),
+])
+def test_calibrate_refuses_a_name_or_out_it_cannot_write(tmp_path, capsys, extra, fragment):
+    # refused before any fitting (the sessions need not even be there)
+    argv = ["calibrate", str(tmp_path / "sessions"), *[a.format(tmp=tmp_path) for a in extra]]
+    try:
+        code = main(argv)
+    except SystemExit as exit_:  # argparse's refusals
+        code = exit_.code
+    assert code == 2
+    assert fragment in capsys.readouterr().err
+
+
 def test_calibration_refuses_too_little_data(tmp_path, capsys):
     condition = Condition(name="few", clock=ClockConfig(available_s=20.0), teaching=TeachingConfig(
         timing=Timing.PASSIVE, budget=3, trigger=Trigger.ALWAYS,

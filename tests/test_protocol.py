@@ -53,6 +53,19 @@ def test_the_resolved_protocol_reads_back_to_the_same_protocol(tmp_path):
     assert dataclasses.replace(again, source="") == dataclasses.replace(protocol, source="")
 
 
+def test_free_text_with_control_characters_reads_back(tmp_path):
+    path = tmp_path / "text.toml"
+    path.write_text('description = "bell\\u0007 tab\\t quote\\" slash\\\\ del\\u007f"\n'
+                    '[teachers.x]\nlabel = "a\\u0001b"\n'
+                    '[[conditions]]\nname = "a"\n[conditions.teaching]\ntiming = "anytime"\n'
+                    'budget = 2\nteacher = "x"\n')
+    protocol = load_protocol(path)
+    assert protocol.description == 'bell\x07 tab\t quote" slash\\ del\x7f'
+    again = parse_protocol(dump_protocol(protocol), source="resolved")
+    assert again.description == protocol.description
+    assert again.conditions[0].teaching.teacher.label == "a\x01b"
+
+
 def test_the_shipped_protocols_load():
     baseline = load_protocol("protocols/woods2-xcs.toml")
     assert (baseline.experiments, baseline.problems) == (10, 5000)
