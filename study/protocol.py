@@ -61,8 +61,9 @@ class WorldConfig:
     """A problem is cut after this many steps without food."""
 
     def __post_init__(self) -> None:
-        if self.max_steps < 1:
-            raise ConfigError(f"max_steps: expected an integer >= 1, found {self.max_steps}")
+        if not 1 <= self.max_steps <= 1_000_000:  # (a problem's trace is allocated at this size)
+            raise ConfigError(f"max_steps: expected an integer in 1..1000000, found "
+                              f"{self.max_steps}")
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -229,6 +230,8 @@ class _Reader:
         if hint is int:
             if isinstance(value, bool) or not isinstance(value, int):
                 self.fail(path, f"expected an integer, found {_describe(value)}")
+            if not -2**63 <= value < 2**63:  # (TOML's integers are 64-bit; Python's are not)
+                self.fail(path, f"expected an integer of at most 64 bits, found {value}")
             return value
         if hint is float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -312,15 +315,27 @@ def parse_protocol(text: str, *, source: str, base_dir: Path | None = None,
     values = {key: reader.convert(hints[key], value, key) for key, value in top.items()}
     values["recording"] = reader.build(RecordingConfig, data.get("recording", {}), "recording")
     values["live"] = reader.build(LiveConfig, data.get("live", {}), "live")
-    if not _NAME.match(values["name"]):
-        reader.fail("name", f"expected letters, digits, '.', '_' or '-', found "
-                    f"'{values['name']}'")
+    _check_name(reader, "name", values["name"],
+                "" if "name" in data else " (taken from the file's name; set name = \"...\")")
     try:
         protocol = Protocol(**values, conditions=tuple(conditions), source=source)
     except ConfigError as exc:
         key, _, detail = str(exc).partition(": ")
         reader.fail(key, detail)
     return protocol
+
+
+#: Names become file and folder names (with a suffix or a time stamp added): kept well inside
+#: the 255 bytes a file name may have.
+_NAME_LIMIT = 100
+
+
+def _check_name(reader: _Reader, path: str, name: str, origin: str = "") -> None:
+    if not _NAME.match(name):
+        reader.fail(path, f"expected letters, digits, '.', '_' or '-', found '{name}'{origin}")
+    if len(name) > _NAME_LIMIT:
+        reader.fail(path, f"expected at most {_NAME_LIMIT} characters, found {len(name)}"
+                    f"{origin}")
 
 
 def _teacher_preset(reader: _Reader, name: str, table: dict) -> TeacherConfig:
@@ -374,8 +389,7 @@ def _condition(reader: _Reader, raw: dict, path: str, defaults: dict[str, Any]) 
     if "name" not in raw:
         reader.fail(path, "missing required key 'name'")
     name = reader.convert(str, raw["name"], f"{path}.name")
-    if not _NAME.match(name):
-        reader.fail(f"{path}.name", f"expected letters, digits, '.', '_' or '-', found '{name}'")
+    _check_name(reader, f"{path}.name", name)
     tables = {}
     for key in _CONDITION_TABLES:
         tables[key] = _build_over(reader, _table_type(key), raw.get(key, {}), f"{path}.{key}",

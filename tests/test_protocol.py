@@ -133,6 +133,17 @@ BAD = [
      "string 'tournamnet' (did you mean 'tournament'?)"),
     ('[[conditions]]\nname = "has space"\n', "line 2: conditions[0].name: expected letters"),
     ('[[conditions]\nname = "a"\n', "not valid TOML: Expected ']]' at the end of an array"),
+    # what became a file name too long, or an array too big, mid-run
+    (f'name = "{"n" * 101}"\n[[conditions]]\nname = "a"\n',
+     "line 1: name: expected at most 100 characters, found 101"),
+    (f'[[conditions]]\nname = "{"c" * 300}"\n',
+     "line 2: conditions[0].name: expected at most 100 characters, found 300"),
+    ('[world]\nmax_steps = 9223372036854775807\n[[conditions]]\nname = "a"\n',
+     "line 2: world.max_steps: expected an integer in 1..1000000, found 9223372036854775807"),
+    ('[learner]\nN = 99999999999999999999999\n[[conditions]]\nname = "a"\n',
+     "line 2: learner.N: expected an integer of at most 64 bits, found 99999999999999999999999"),
+    ('[learner]\nN = 2000000\n[[conditions]]\nname = "a"\n',
+     "line 2: learner.N: expected an integer in 1..1000000, found 2000000"),
     # nan is no setting; inf only where it means something (these stalled or broke a run)
     ('[live.input]\ndwell_s = nan\n[[conditions]]\nname = "a"\n',
      "line 2: live.input.dwell_s: expected a number, found nan"),
@@ -226,6 +237,15 @@ def test_a_named_teacher_changed_to_another_kind_goes_by_its_kind(tmp_path):
     names = [c.teaching.teacher.name for c in load_protocol(path).conditions]
     # (the label was 'calm' for the oracle too, and so was the analysis tables' teacher column)
     assert names == ["calm", "calm", "oracle", "machine"]
+
+
+def test_a_name_taken_from_the_file_name_says_so(tmp_path):
+    path = tmp_path / "my protocol.toml"
+    path.write_text('[[conditions]]\nname = "a"\n')
+    with pytest.raises(ProtocolError, match=r"name: expected letters, digits, '\.', '_' or '-', "
+                                            r"found 'my protocol' \(taken from the file's name; "
+                                            r"set name = \"\.\.\.\"\)"):
+        load_protocol(path)
 
 
 def test_a_missing_protocol_file(tmp_path, capsys):

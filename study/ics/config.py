@@ -140,7 +140,8 @@ _POSITIVE = (lambda v: v > 0, "a number > 0")
 _NON_NEGATIVE = (lambda v: v >= 0, "a number >= 0")
 #: Valid range of each numeric parameter and how to say it in an error message.
 _RANGES = {
-    "N": (lambda v: v >= 1, "an integer >= 1"),
+    # (the population's arrays are allocated at N rows; beyond a million they outgrow memory)
+    "N": (lambda v: 1 <= v <= 1_000_000, "an integer in 1..1000000"),
     "beta": (_within(0.0, 1.0, low_open=True), "a number in (0, 1]"),
     "gamma": (_within(0.0, 1.0, high_open=True), "a number in [0, 1)"),
     "theta_ga": _NON_NEGATIVE,
