@@ -489,7 +489,8 @@ def load_protocol(spec: str | Path) -> Protocol:
             f"({', '.join(builtin_protocols())}), found neither"
         )
     try:
-        text = path.read_text()
+        # utf-8-sig: a byte-order mark (some Windows editors write one) is no TOML error
+        text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         raise ProtocolError(f"{path}: cannot read the protocol file: {exc}") from None
     return parse_protocol(text, source=str(path), base_dir=path.parent, default_name=path.stem)

@@ -239,6 +239,12 @@ def test_a_named_teacher_changed_to_another_kind_goes_by_its_kind(tmp_path):
     assert names == ["calm", "calm", "oracle", "machine"]
 
 
+def test_a_protocol_saved_with_a_byte_order_mark_loads(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + b'name = "bom"\n[[conditions]]\nname = "a"\n')
+    assert load_protocol(path).name == "bom"
+
+
 def test_a_name_taken_from_the_file_name_says_so(tmp_path):
     path = tmp_path / "my protocol.toml"
     path.write_text('[[conditions]]\nname = "a"\n')

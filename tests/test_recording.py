@@ -326,3 +326,18 @@ def test_export_never_overwrites_the_recording_and_names_a_bad_out(recorded, tmp
     assert "expected an existing folder to write into" in err and "Traceback" not in err
     assert main(["export", str(folder), "--out", str(tmp_path)]) == 2
     assert "expected a file to write, found a folder" in capsys.readouterr().err
+
+
+def test_a_cut_recording_is_read_from_a_copy_that_is_no_session(recorded, tmp_path, capsys):
+    _, folder = recorded
+    copy = tmp_path / "run"
+    shutil.copytree(folder, copy)
+    rrd = copy / "anytime__000.rrd"
+    rrd.write_bytes(rrd.read_bytes()[: rrd.stat().st_size * 2 // 3])  # cut mid-message
+    for _ in range(2):  # (the second time, the copy of the first is there)
+        assert main(["replay", str(copy), "--check"]) == 0
+        out = capsys.readouterr().out
+        assert "its recording was cut mid-write: opening the readable part" in out, out
+        assert "other recorded sessions" not in out
+    assert locate(copy).others == ()
+    assert (copy / ".anytime__000.cut.rrd").is_file()

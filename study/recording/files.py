@@ -71,8 +71,9 @@ def locate(path: Path, session: str | None = None) -> SessionFiles:
     folder = path / "sessions" if (path / "sessions").is_dir() else path
     run_folder = folder.parent if folder.name == "sessions" else folder
     order = _condition_order(run_folder / "protocol.toml")
-    names = sorted({_session_of(p) for p in folder.iterdir()
-                    if p.name.endswith((".rrd", TABLE_SUFFIX, JOURNAL_SUFFIX))},
+    names = sorted({_session_of(p) for p in folder.iterdir()  # (hidden: copies, temporaries)
+                    if p.name.endswith((".rrd", TABLE_SUFFIX, JOURNAL_SUFFIX))
+                    and not p.name.startswith(".")},
                    key=lambda name: (order.get(name.rpartition("__")[0], len(order)), name))
     recorded = [n for n in names if (folder / f"{n}.rrd").is_file()] or names
     if session is not None:
@@ -146,7 +147,8 @@ def read_rrd(path: Path) -> RrdSummary:
                 raise RunFolderError(f"{path}: not a readable Rerun recording ({exc})") from None
             cut = int(found.group(1)) - _MESSAGE_HEADER
             data = path.read_bytes()[:cut]
-            readable = path.with_name(f"{path.stem}.cut.rrd")
+            # hidden beside it (the viewer reads it after this returns): not another session
+            readable = path.with_name(f".{path.stem}.cut.rrd")
             readable.write_bytes(data)
             truncated = True
     raise RunFolderError(f"{path}: a damaged Rerun recording that could not be read back")
