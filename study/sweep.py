@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import datetime as dt
+import hashlib
 import json
 import os
 import platform
@@ -58,6 +59,7 @@ from study.results import (
     write_atomic,
 )
 from study.session import RecordingPlan, run_session, session_name
+from study.world import builtin_maps
 
 #: How often a session may lose its worker (a crash, a kill) before it counts as failed.
 MAX_WORKER_DEATHS = 3
@@ -278,6 +280,16 @@ def _short(text: str, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
+def _map_digests(protocol: Protocol) -> dict[str, str]:
+    """The SHA-256 of each map file the conditions use (built-in maps go by the version)."""
+    digests = {}
+    for spec in {condition.world.map for condition in protocol.conditions}:
+        path = Path(spec)
+        if spec not in builtin_maps() and path.is_file():
+            digests[spec] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return digests
+
+
 def _versions() -> dict[str, str]:
     names = ("ics-study", "numpy", "numba", "pandas", "pyarrow", "simpy", "rerun-sdk",
              "distributed")
@@ -389,6 +401,14 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     todo = [job for job in everything if job not in done or job in damaged]
     skipped = len(everything) - len(todo)
     record = _read_record(folder)
+    maps = _map_digests(protocol)
+    changed = [spec for spec, digest in record.get("maps", {}).items()
+               if spec in maps and maps[spec] != digest]
+    if changed:
+        # protocol.toml holds the map's path, not its cells: what it holds is compared here
+        raise RunFolderError(f"{folder}: the map file {changed[0]} changed since this run "
+                             f"started (its sessions would mix two maps); run into a new folder, "
+                             f"or with the map as it was")
     record.update({
         "protocol": protocol.name,
         "source": protocol.source,
@@ -398,6 +418,7 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
         "status": "running",
         "failures": [],
         "versions": _versions(),
+        "maps": maps,
     })
     record.setdefault("started", _now())
     if skipped:

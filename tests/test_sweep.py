@@ -9,6 +9,7 @@ import os
 import signal
 import threading
 import time
+from importlib import resources
 
 import pandas as pd
 import pytest
@@ -198,6 +199,21 @@ def test_a_resume_runs_again_a_session_whose_table_was_damaged(tmp_path, capsys)
     with pytest.raises(RunFolderError, match="protocol.toml: expected the run's resolved "
                                              "protocol \\(TOML\\), found a damaged file"):
         run_protocol(small_protocol(), run_dir=folder, progress=False)
+
+
+def test_a_resume_refuses_a_map_file_that_changed(tmp_path):
+    woods = tmp_path / "woods.txt"
+    woods.write_text((resources.files("study.world") / "maps" / "woods2.txt").read_text())
+    protocol = small_protocol(experiments=2, problems=5, conditions=(
+        Condition(name="a", world=WorldConfig(map=str(woods))),))
+    folder = tmp_path / "run"
+    run_protocol(protocol, run_dir=folder, progress=False)
+    (folder / "sessions" / "a__001.parquet").unlink()
+    woods.write_text(woods.read_text().replace("QQF", "OOF", 1))  # another map, same path
+    with pytest.raises(RunFolderError, match=f"the map file {woods} changed since this run "
+                                             f"started"):
+        run_protocol(protocol, run_dir=folder, progress=False)
+    assert not (folder / "sessions" / "a__001.parquet").exists()  # nothing ran
 
 
 def test_only_a_few_sessions_are_in_flight_at_once(tmp_path):
