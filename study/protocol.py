@@ -37,6 +37,7 @@ import types
 import typing
 from dataclasses import dataclass
 from importlib import resources
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -189,8 +190,7 @@ class _Reader:
         for key, value in table.items():
             path = f"{key_path}.{key}" if key_path else key
             if key not in names:
-                self.fail(path, f"unknown key{did_you_mean(key, names, SYNONYMS)}; expected one "
-                          f"of: {', '.join(names)}")
+                self.fail(path, _unknown_key(key, names, SYNONYMS))
             values[key] = self.convert(hints[key], value, path)
         try:
             if base is not None:
@@ -259,6 +259,15 @@ class _Reader:
         raise TypeError(f"no TOML conversion for {hint!r} at {path}")  # a bug, not user input
 
 
+def _unknown_key(key: str, known: Sequence[str], aliases: dict[str, str] | None = None) -> str:
+    """An unknown key's message: the likely key when there is one, else every key there is
+    (a table such as [learner] has some thirty: listed beside a suggestion they buried it)."""
+    suggestion = did_you_mean(key, known, aliases)
+    if suggestion:
+        return f"unknown key{suggestion}"
+    return f"unknown key; expected one of: {', '.join(known)}"
+
+
 def _describe(value: Any) -> str:
     kind = {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
             dict: "a table", list: "an array"}.get(type(value), type(value).__name__)
@@ -282,8 +291,7 @@ def parse_protocol(text: str, *, source: str, base_dir: Path | None = None,
     reader = _Reader(source, text, base_dir)
     for key in data:
         if key not in _TOP_KEYS:
-            reader.fail(key, f"unknown key{did_you_mean(key, _TOP_KEYS)}; expected one of: "
-                        f"{', '.join(_TOP_KEYS)}")
+            reader.fail(key, _unknown_key(key, _TOP_KEYS))
     teachers = data.get("teachers", {})
     if not isinstance(teachers, dict) or not all(isinstance(t, dict) for t in teachers.values()):
         reader.fail("teachers", "expected named tables [teachers.NAME], found "
@@ -384,8 +392,7 @@ def _condition(reader: _Reader, raw: dict, path: str, defaults: dict[str, Any]) 
     keys = [f.name for f in dataclasses.fields(Condition)]
     for key in raw:
         if key not in keys:
-            reader.fail(f"{path}.{key}", f"unknown key{did_you_mean(key, keys)}; expected one "
-                        f"of: {', '.join(keys)}")
+            reader.fail(f"{path}.{key}", _unknown_key(key, keys))
     if "name" not in raw:
         reader.fail(path, "missing required key 'name'")
     name = reader.convert(str, raw["name"], f"{path}.name")

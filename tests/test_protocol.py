@@ -105,6 +105,8 @@ BAD = [
      "line 2: learner.mutaton: unknown key (did you mean 'mu'?)"),
     ('[learner]\nmutation = 0.1\n[[conditions]]\nname = "a"\n',
      "line 2: learner.mutation: unknown key (did you mean 'mu'?)"),
+    ('[learner]\nzzz = 0.1\n[[conditions]]\nname = "a"\n',
+     "line 2: learner.zzz: unknown key; expected one of: N, beta, gamma,"),
     ('experimnts = 3\n[[conditions]]\nname = "a"\n',
      "line 1: experimnts: unknown key (did you mean 'experiments'?)"),
     ('experiments = "ten"\n[[conditions]]\nname = "a"\n',
