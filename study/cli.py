@@ -220,7 +220,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(format_summary(result.summary))
     print(f"\nResults: {result.folder}")
     order = {condition.name: rank for rank, condition in enumerate(protocol.conditions)}
-    recorded = sorted((result.folder / "sessions").glob("*.rrd"),
+    recorded = sorted((rrd for rrd in (result.folder / "sessions").glob("*.rrd")
+                       if not rrd.name.startswith(".")),
                       key=lambda rrd: (order.get(rrd.stem.rpartition("__")[0], len(order)),
                                        rrd.stem))
     if recorded:

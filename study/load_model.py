@@ -61,13 +61,13 @@ class ClockConfig:
     """How long the teacher is available (30 minutes); then the learner goes on alone."""
 
     def __post_init__(self) -> None:
-        if not 0 < self.step_s < math.inf:
-            raise ConfigError(f"step_s: expected a finite number > 0, found {self.step_s!r}")
+        if not 0 < self.step_s <= 3600:
+            raise ConfigError(f"step_s: expected a number in (0, 3600], found {self.step_s!r}")
         if not self.available_s > 0:
             raise ConfigError(f"available_s: expected a number > 0 (inf: the whole run), found "
                               f"{self.available_s!r}")
-        if not 0 <= self.reset_s < math.inf:
-            raise ConfigError(f"reset_s: expected a finite number >= 0, found {self.reset_s!r}")
+        if not 0 <= self.reset_s <= 3600:
+            raise ConfigError(f"reset_s: expected a number in [0, 3600], found {self.reset_s!r}")
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

@@ -104,11 +104,13 @@ class Protocol:
     """Where the protocol came from (a path, or ``built-in protocol 'x'``)."""
 
     def __post_init__(self) -> None:
-        for key in ("experiments", "problems"):
-            if getattr(self, key) < 1:
-                raise ConfigError(f"{key}: expected an integer >= 1, found {getattr(self, key)}")
-        if self.seed < 0:
-            raise ConfigError(f"seed: expected an integer >= 0, found {self.seed}")
+        # (problem numbers are 32-bit in the tables; every session of a sweep is listed at once)
+        for key, limit in (("experiments", 100_000), ("problems", 100_000_000)):
+            if not 1 <= getattr(self, key) <= limit:
+                raise ConfigError(f"{key}: expected an integer in 1..{limit}, found "
+                                  f"{getattr(self, key)}")
+        if not 0 <= self.seed < 2**63:
+            raise ConfigError(f"seed: expected an integer in 0..2**63-1, found {self.seed}")
         if not self.conditions:
             raise ConfigError("conditions: expected at least one [[conditions]] table, found none")
 
@@ -340,10 +342,25 @@ _NAME_LIMIT = 100
 
 def _check_name(reader: _Reader, path: str, name: str, origin: str = "") -> None:
     if not _NAME.match(name):
-        reader.fail(path, f"expected letters, digits, '.', '_' or '-', found '{name}'{origin}")
+        reader.fail(path, f"expected letters, digits, '.', '_' or '-', starting with a letter or "
+                    f"digit, found '{name}'{origin}")
     if len(name) > _NAME_LIMIT:
         reader.fail(path, f"expected at most {_NAME_LIMIT} characters, found {len(name)}"
                     f"{origin}")
+
+
+def _teacher_file_problem(data: dict) -> str | None:
+    """What keeps a teacher file from being one ``[teachers.X]`` table, if anything."""
+    found = data.get("teachers")
+    if not isinstance(found, dict):
+        return "none" if found is None else _describe(found)
+    if len(found) != 1:
+        return f"{len(found)} tables"
+    (inner, table), = found.items()
+    if not isinstance(table, dict):
+        return f"teachers.{inner} = {_describe(table)}"
+    others = sorted(set(data) - {"teachers"})
+    return f"other keys beside it: {', '.join(others)}" if others else None
 
 
 def _teacher_preset(reader: _Reader, name: str, table: dict) -> TeacherConfig:
@@ -356,24 +373,25 @@ def _teacher_preset(reader: _Reader, name: str, table: dict) -> TeacherConfig:
     extra = sorted(set(table) - {"file"})
     if extra:
         reader.fail(f"{path}.{extra[0]}", "expected only 'file' beside a teacher file")
-    if not isinstance(table["file"], str):
+    if not isinstance(table["file"], str) or not table["file"]:
         reader.fail(f"{path}.file", f"expected a file name (a string), found "
                     f"{_describe(table['file'])}")
     spec = Path(table["file"])
     if reader.base_dir is not None and not spec.is_absolute():
         spec = reader.base_dir / spec
     try:
-        text = spec.read_text()
-        found = tomllib.loads(text).get("teachers")
+        text = spec.read_text(encoding="utf-8-sig")
+        data = tomllib.loads(text)
     except (OSError, UnicodeDecodeError) as exc:
-        reader.fail(f"{path}.file", f"expected a readable teacher file, found {exc}")
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        reader.fail(f"{path}.file", f"{spec}: expected a readable teacher file, found: {reason}")
     except tomllib.TOMLDecodeError as exc:
         reader.fail(f"{path}.file", f"{spec}: not valid TOML: {exc}")
-    if not isinstance(found, dict) or len(found) != 1 or \
-            not isinstance(next(iter(found.values())), dict):
-        reader.fail(f"{path}.file", f"expected one [teachers.X] table in {spec}, found "
-                    f"{_describe(found) if found is not None else 'none'}")
-    (inner, teacher), = found.items()
+    wrong = _teacher_file_problem(data)
+    if wrong:
+        reader.fail(f"{path}.file", f"expected one [teachers.X] table in {spec} (and nothing "
+                    f"else), found {wrong}")
+    (inner, teacher), = data["teachers"].items()
     # the file's own reader: its messages name the file, its line and its key
     return _Reader(str(spec), text, spec.parent).build(
         TeacherConfig, {"label": name, **teacher}, f"teachers.{inner}")

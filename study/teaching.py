@@ -14,7 +14,6 @@ The timings of the paper (section 3.4), each run by the load model's scheduler
 from __future__ import annotations
 
 import enum
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -131,8 +130,8 @@ class TeachingConfig:
     teacher: TeacherConfig = field(default_factory=TeacherConfig)
 
     def __post_init__(self) -> None:
-        if self.trials < 0:
-            raise ConfigError(f"trials: expected an integer >= 0, found {self.trials}")
+        if not 0 <= self.trials <= 1_000_000:  # (trials are numbered below 0 in the tables)
+            raise ConfigError(f"trials: expected an integer in 0..1000000, found {self.trials}")
         if self.timing is Timing.PRE and self.trials < 1:
             raise ConfigError("trials: expected at least 1 teaching trial for timing 'pre', "
                               f"found {self.trials}")
@@ -141,9 +140,9 @@ class TeachingConfig:
         if self.timing in (Timing.PASSIVE, Timing.ANYTIME) and self.budget < 1:
             raise ConfigError(f"budget: expected at least 1 for timing '{self.timing.value}', "
                               f"found {self.budget}")
-        if not 0 < self.patience_s < math.inf:
+        if not 0 < self.patience_s <= 3600:
             # (an endless patience would hold the robot for ever on a request nobody answers)
-            raise ConfigError(f"patience_s: expected a finite number > 0, found "
+            raise ConfigError(f"patience_s: expected a number in (0, 3600], found "
                               f"{self.patience_s!r}")
         if not 0.0 <= self.confidence <= 1.0:
             raise ConfigError(f"confidence: expected a number in [0, 1], found "

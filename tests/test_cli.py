@@ -220,3 +220,29 @@ def test_analyze_takes_a_target_that_can_be_reached(tmp_path, capsys, value):
         main(["analyze", str(tmp_path), f"--target-steps={value}"])
     err = capsys.readouterr().err
     assert exit_.value.code == 2 and "argument --target-steps: expected a" in err, err
+
+
+def test_export_writes_over_nothing_in_a_run_folder(tmp_path, capsys):
+    assert main(["run", "--out", str(tmp_path), "--experiments", "1", "--problems", "10",
+                 "--quiet", "--no-analyze"]) == 0
+    folder = next(tmp_path.iterdir())
+    capsys.readouterr()
+    for taken in (folder / "problems.parquet", folder / "protocol.toml", folder / "run.json",
+                  folder / "sessions" / "pre-10__000.parquet"):
+        before = taken.read_bytes()
+        code = main(["export", str(folder), "--session", "none__000", "--out", str(taken)])
+        assert code == 2 and "that file holds what was recorded" in capsys.readouterr().err
+        assert taken.read_bytes() == before
+    # a new file there, and an earlier export, are fine
+    assert main(["export", str(folder), "--session", "none__000", "--out",
+                 str(folder / "none.csv")]) == 0
+    assert main(["export", str(folder), "--session", "none__000"]) == 0
+    assert main(["export", str(folder), "--session", "none__000"]) == 0
+    # a hidden copy of a cut recording (replay leaves one) is no session to replay
+    (folder / "sessions" / ".none__000.cut.rrd").write_bytes(b"")
+    capsys.readouterr()
+    assert main(["run", "--run-dir", str(folder), "--experiments", "1", "--problems", "10",
+                 "--quiet", "--no-analyze"]) == 0
+    out = capsys.readouterr().out
+    assert "Sessions to replay in the Rerun viewer (none__000, pre-10__000" in out
+    assert ".cut" not in out

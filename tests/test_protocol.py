@@ -10,6 +10,7 @@ from study.cli import main
 from study.errors import ProtocolError
 from study.ics import Selection, XCSConfig
 from study.protocol import dump_protocol, load_protocol, parse_protocol
+from study.world import load_map
 
 GOOD = """\
 name = "demo"
@@ -118,7 +119,7 @@ BAD = [
     ('[learner]\n\nmu = 1.5\n[[conditions]]\nname = "a"\n',
      "line 3: learner.mu: expected a probability in [0, 1], found 1.5"),
     ('problems = 0\n[[conditions]]\nname = "a"\n',
-     "line 1: problems: expected an integer >= 1, found 0"),
+     "line 1: problems: expected an integer in 1..100000000, found 0"),
     ('[world]\nmap = "no/such/map.txt"\n[[conditions]]\nname = "a"\n',
      "line 2: world.map: map 'no/such/map.txt': expected a built-in map name (woods2) or a map "
      "file, found neither"),
@@ -146,14 +147,25 @@ BAD = [
      "line 2: learner.N: expected an integer of at most 64 bits, found 99999999999999999999999"),
     ('[learner]\nN = 2000000\n[[conditions]]\nname = "a"\n',
      "line 2: learner.N: expected an integer in 1..1000000, found 2000000"),
+    ('experiments = 9223372036854775807\n[[conditions]]\nname = "a"\n',
+     "line 1: experiments: expected an integer in 1..100000"),
+    ('seed = -1\n[[conditions]]\nname = "a"\n', "line 1: seed: expected an integer in 0..2**63-1"),
+    ('[teaching]\ntiming = "pre"\ntrials = 2147483649\n[[conditions]]\nname = "a"\n',
+     "line 3: teaching.trials: expected an integer in 0..1000000, found 2147483649"),
+    ('[clock]\nstep_s = 1e300\n[[conditions]]\nname = "a"\n',
+     "line 2: clock.step_s: expected a number in (0, 3600], found 1e+300"),
+    ('[learner]\np_i = inf\n[[conditions]]\nname = "a"\n',
+     "line 2: learner.p_i: expected a finite number >= 0, found inf"),
+    ('[ics]\nr_teach = inf\n[[conditions]]\nname = "a"\n',
+     "line 2: ics.r_teach: expected a finite number >= 0, found inf"),
     # nan is no setting; inf only where it means something (these stalled or broke a run)
     ('[live.input]\ndwell_s = nan\n[[conditions]]\nname = "a"\n',
      "line 2: live.input.dwell_s: expected a number, found nan"),
     ('[teaching]\ntiming = "passive"\nbudget = 5\npatience_s = inf\n'
      '[[conditions]]\nname = "a"\n',
-     "line 4: teaching.patience_s: expected a finite number > 0, found inf"),
+     "line 4: teaching.patience_s: expected a number in (0, 3600], found inf"),
     ('[clock]\nstep_s = inf\n[[conditions]]\nname = "a"\n',
-     "line 2: clock.step_s: expected a finite number > 0, found inf"),
+     "line 2: clock.step_s: expected a number in (0, 3600], found inf"),
     ('[load]\nw_physical = inf\n[[conditions]]\nname = "a"\n',
      "line 2: load.w_physical: expected a finite number >= 0, found inf"),
     ('[teaching.teacher.human]\nrt_median_s = inf\n[[conditions]]\nname = "a"\n',
@@ -183,7 +195,10 @@ def test_infinity_is_taken_where_it_means_something(tmp_path):
     path = tmp_path / "p.toml"
     path.write_text('[clock]\navailable_s = inf\n[teaching.teacher.human]\nwatch_mean_s = inf\n'
                     'vigilance_tau_s = inf\n[[conditions]]\nname = "a"\n')
+    path.write_text(path.read_text().replace("[[conditions]]", "[learner]\ntheta_ga = inf\n"
+                                             "[[conditions]]"))
     condition = load_protocol(path).conditions[0]
+    assert condition.learner.theta_ga == float("inf")  # no GA
     assert condition.clock.available_s == float("inf")
     assert condition.teaching.teacher.human.vigilance_tau_s == float("inf")
 
@@ -204,10 +219,14 @@ USES_FILE = '[teachers.x]\nfile = {file}\n[[conditions]]\nname = "a"\n'
 @pytest.mark.parametrize(("file", "content", "fragment"), [
     ("5", None, "p.toml, line 2: teachers.x.file: expected a file name (a string), found an "
                 "integer 5"),
-    ('"t.toml"', b"\xff\xfe[teachers.p]\n", "p.toml, line 2: teachers.x.file: expected a "
-                                             "readable teacher file"),
+    ('"t.toml"', b"\xff\xfe[teachers.p]\n", "t.toml: expected a readable teacher file, found: "
+                                             "'utf-8' codec can't decode"),
+    ('"t.toml"', b'top = 1\n[teachers.p]\nkind = "oracle"\n',
+     "found other keys beside it: top"),
+    ('"t.toml"', b'[teachers.p]\n[teachers.q]\n', "found 2 tables"),
+    ('""', None, "teachers.x.file: expected a file name (a string), found a string ''"),
     ('"t.toml"', b"teachers = 5\n", "expected one [teachers.X] table in "),
-    ('"t.toml"', b'[teachers]\np = "oracle"\n', "expected one [teachers.X] table in "),
+    ('"t.toml"', b'[teachers]\np = "oracle"\n', "found teachers.p = a string 'oracle'"),
     ('"t.toml"', b"[teachers.p\n", "t.toml: not valid TOML: "),
     # a mistake inside the teacher file names that file, its line and its key
     ('"t.toml"', b'# fitted\n[teachers.p]\nkind = "bogus"\n',
@@ -241,17 +260,23 @@ def test_a_named_teacher_changed_to_another_kind_goes_by_its_kind(tmp_path):
     assert names == ["calm", "calm", "oracle", "machine"]
 
 
-def test_a_protocol_saved_with_a_byte_order_mark_loads(tmp_path):
+def test_files_saved_with_a_byte_order_mark_load(tmp_path, woods2):
+    bom = b"\xef\xbb\xbf"
+    (tmp_path / "map.txt").write_bytes(bom + "\n".join(woods2.rows).encode())
+    (tmp_path / "t.toml").write_bytes(bom + b'[teachers.p]\nkind = "oracle"\n')
     path = tmp_path / "bom.toml"
-    path.write_bytes(b"\xef\xbb\xbf" + b'name = "bom"\n[[conditions]]\nname = "a"\n')
-    assert load_protocol(path).name == "bom"
+    path.write_bytes(bom + b'name = "bom"\n[world]\nmap = "map.txt"\n[teachers.x]\n'
+                           b'file = "t.toml"\n[[conditions]]\nname = "a"\n')
+    protocol = load_protocol(path)
+    assert protocol.name == "bom" and protocol.conditions[0].world.map.endswith("map.txt")
+    assert load_map(protocol.conditions[0].world.map).rows == woods2.rows
 
 
 def test_a_name_taken_from_the_file_name_says_so(tmp_path):
     path = tmp_path / "my protocol.toml"
     path.write_text('[[conditions]]\nname = "a"\n')
     with pytest.raises(ProtocolError, match=r"name: expected letters, digits, '\.', '_' or '-', "
-                                            r"found 'my protocol' \(taken from the file's name; "
+                                            r"starting with a letter or digit, found 'my protocol' \(taken from the file's name; "
                                             r"set name = \"\.\.\.\"\)"):
         load_protocol(path)
 

@@ -312,7 +312,7 @@ def test_export_never_overwrites_the_recording_and_names_a_bad_out(recorded, tmp
     for own in (table, folder / "anytime__000.rrd"):
         assert main(["export", str(folder), "--format", "csv", "--out", str(own)]) == 2
         err = capsys.readouterr().err
-        assert f"--out {own}: that is the session's own recording" in err, err
+        assert f"--out {own}: that file holds what was recorded" in err, err
     assert table.read_bytes() == before
     # the default Parquet export goes beside the table, not over it
     assert main(["export", str(folder), "--format", "parquet"]) == 0

@@ -8,6 +8,7 @@ Defaults are Wilson (1995) for Woods2, with the ICS paper's Table 1 values for N
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, fields
 
 from study.errors import ConfigError
@@ -136,15 +137,15 @@ def _within(low: float, high: float, *, low_open: bool = False, high_open: bool 
 
 
 _PROBABILITY = (_within(0.0, 1.0), "a probability in [0, 1]")
-_POSITIVE = (lambda v: v > 0, "a number > 0")
-_NON_NEGATIVE = (lambda v: v >= 0, "a number >= 0")
+_POSITIVE = (lambda v: 0 < v < math.inf, "a finite number > 0")
+_NON_NEGATIVE = (lambda v: 0 <= v < math.inf, "a finite number >= 0")
 #: Valid range of each numeric parameter and how to say it in an error message.
 _RANGES = {
     # (the population's arrays are allocated at N rows; beyond a million they outgrow memory)
     "N": (lambda v: 1 <= v <= 1_000_000, "an integer in 1..1000000"),
     "beta": (_within(0.0, 1.0, low_open=True), "a number in (0, 1]"),
     "gamma": (_within(0.0, 1.0, high_open=True), "a number in [0, 1)"),
-    "theta_ga": _NON_NEGATIVE,
+    "theta_ga": (lambda v: v >= 0, "a number >= 0 (inf: no GA)"),
     "epsilon_0": _POSITIVE,
     "alpha": (_within(0.0, 1.0, low_open=True), "a number in (0, 1]"),
     "nu": _POSITIVE,
@@ -196,8 +197,8 @@ class ICSConfig:
     """Run covering before a taught step; by default the taught rule stands in for covering."""
 
     def __post_init__(self) -> None:
-        if self.r_teach < 0.0:
-            raise ConfigError(f"r_teach: expected a number >= 0, found {self.r_teach!r}")
+        if not 0.0 <= self.r_teach < math.inf:
+            raise ConfigError(f"r_teach: expected a finite number >= 0, found {self.r_teach!r}")
         if not 0.0 <= self.p_hash_taught <= 1.0:
             raise ConfigError(
                 f"p_hash_taught: expected a probability in [0, 1], found {self.p_hash_taught!r}"

@@ -245,20 +245,25 @@ def _viewer_failure(output: str) -> str:
     return " / ".join(errors or lines[-3:]) or "no output"
 
 
-def _recorded_files(files: SessionFiles) -> list[Path]:
-    """The files of a session's recording: its folder's ``NAME.*`` (event table, journal, .rrd,
-    and in a run folder the problems and load tables), the default exports excepted."""
-    folders = {path.parent for path in (files.rrd, files.events) if path is not None}
-    exports = {f"{files.name}.events.csv", f"{files.name}.export.parquet"}
-    return [path.resolve() for folder in folders for path in folder.glob(f"{files.name}.*")
-            if path.is_file() and path.name not in exports]
+def _overwrites_a_record(files: SessionFiles, target: Path) -> bool:
+    """Whether writing ``target`` would replace something recorded: an existing file of the
+    session's folder or, for a run folder's session, of the whole run folder (tables, other
+    sessions, protocol.toml, run.json), exports excepted."""
+    if not target.is_file():
+        return False
+    if target.name.endswith((".events.csv", ".export.parquet")):  # what export writes
+        return False
+    folder = next(path.parent for path in (files.events, files.rrd) if path is not None)
+    if folder.name == "sessions" and (folder.parent / "protocol.toml").is_file():
+        folder = folder.parent
+    return target.resolve().is_relative_to(folder.resolve())
 
 
 def export_events(files: SessionFiles, fmt: str, out: Path | None = None) -> Path:
     """Write the session's event table as CSV or Parquet; return where.
 
     By default beside the session as ``NAME.events.csv`` or, since ``NAME.events.parquet`` is
-    the recording itself, ``NAME.export.parquet``; never over a file of the recording.
+    the recording itself, ``NAME.export.parquet``; never over a recorded file.
     """
     if files.events is None:
         raise RunFolderError(f"session {files.name}: expected an event table "
@@ -270,9 +275,9 @@ def export_events(files: SessionFiles, fmt: str, out: Path | None = None) -> Pat
     if not target.parent.is_dir():
         raise RunFolderError(f"--out {target}: expected an existing folder to write into, "
                              f"found no {target.parent}")
-    if target.resolve() in _recorded_files(files):
-        raise RunFolderError(f"--out {target}: that is the session's own recording; expected "
-                             f"another file (nothing was written)")
+    if _overwrites_a_record(files, target):
+        raise RunFolderError(f"--out {target}: that file holds what was recorded; expected a "
+                             f"new file or an earlier export (nothing was written)")
     log = read_events(files.events)
     if fmt == "parquet":
         import pyarrow.parquet as pq

@@ -259,7 +259,7 @@ def load_map(spec: str | Path) -> GridMap:
             f"map file, found neither"
         )
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # (a byte-order mark is no map cell)
     except (OSError, UnicodeDecodeError) as exc:
         raise MapError(f"{path}: cannot read the map file: {exc}") from None
     return parse_map(text, name=path.stem, source=str(path))
