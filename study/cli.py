@@ -15,7 +15,7 @@ import select
 import sys
 from pathlib import Path
 
-from study.errors import StudyError
+from study.errors import ConfigError, StudyError
 
 DEFAULT_PROTOCOL = "quickstart"
 
@@ -210,7 +210,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     overrides = {k: v for k, v in (("seed", args.seed), ("experiments", args.experiments),
                                    ("problems", args.problems)) if v is not None}
     if overrides:
-        protocol = dataclasses.replace(protocol, **overrides)
+        try:
+            protocol = dataclasses.replace(protocol, **overrides)
+        except ConfigError as exc:  # (the option, not the protocol's key, was out of range)
+            raise StudyError(f"--{exc}") from None
     result = run_protocol(protocol, out=args.out, run_dir=args.run_dir, workers=args.workers,
                           cluster=args.cluster, progress=not args.quiet, viewer=args.viewer)
     resumed = f" ({result.skipped} finished earlier)" if result.skipped else ""

@@ -246,3 +246,9 @@ def test_export_writes_over_nothing_in_a_run_folder(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "Sessions to replay in the Rerun viewer (none__000, pre-10__000" in out
     assert ".cut" not in out
+
+
+def test_run_options_beyond_what_a_protocol_may_hold_are_named(tmp_path, capsys):
+    assert main(["run", "--out", str(tmp_path), "--seed", str(2**63), "--quiet"]) == 2
+    assert capsys.readouterr().err.startswith("study: error: --seed: expected an integer in 0..")
+    assert not any(tmp_path.iterdir())
