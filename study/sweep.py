@@ -625,9 +625,12 @@ def sweep_status(folder: Path) -> SweepStatus:
         name = str(resolved["name"])
         experiments = int(resolved["experiments"])
         conditions = [str(condition["name"]) for condition in resolved["conditions"]]
-    except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, KeyError, TypeError,
+            ValueError) as exc:
+        found = (f"no key {exc}" if isinstance(exc, KeyError) else
+                 f"a damaged file ({exc})")
         raise RunFolderError(f"{protocol_file}: expected the resolved protocol of a run "
-                             f"(name, experiments, conditions), found {exc!r}") from None
+                             f"(name, experiments, conditions), found {found}") from None
     record = _read_record(folder)
     by_condition: dict[str, tuple[int, int]] = {}
     for condition in conditions:

@@ -17,7 +17,7 @@ import pytest
 from study.errors import RunFolderError
 from study.protocol import Condition, Protocol, WorldConfig, load_protocol
 from study.results import PROBLEM_SCHEMA, read_table
-from study.sweep import SweepFailed, run_protocol
+from study.sweep import SweepFailed, run_protocol, sweep_status
 
 
 def small_protocol(**changes) -> Protocol:
@@ -199,6 +199,10 @@ def test_a_resume_runs_again_a_session_whose_table_was_damaged(tmp_path, capsys)
     with pytest.raises(RunFolderError, match="protocol.toml: expected the run's resolved "
                                              "protocol \\(TOML\\), found a damaged file"):
         run_protocol(small_protocol(), run_dir=folder, progress=False)
+    with pytest.raises(RunFolderError, match=r"protocol.toml: expected the resolved protocol of "
+                                             r"a run \(name, experiments, conditions\), found a "
+                                             r"damaged file \(Expected"):
+        sweep_status(folder)
 
 
 def test_a_resume_refuses_a_map_file_that_changed(tmp_path):
