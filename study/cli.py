@@ -222,21 +222,29 @@ def _cmd_run(args: argparse.Namespace) -> int:
           f"in {result.seconds:.1f} s{resumed}\n")
     print(format_summary(result.summary))
     print(f"\nResults: {result.folder}")
-    order = {condition.name: rank for rank, condition in enumerate(protocol.conditions)}
-    recorded = sorted((rrd for rrd in (result.folder / "sessions").glob("*.rrd")
-                       if not rrd.name.startswith(".")),
-                      key=lambda rrd: (order.get(rrd.stem.rpartition("__")[0], len(order)),
-                                       rrd.stem))
-    if recorded:
-        names = ", ".join(rrd.stem for rrd in recorded)
-        print(f"Sessions to replay in the Rerun viewer ({names}): "
-              f"study replay {result.folder} --session {recorded[-1].stem}")
+    replay = _recorded_sessions(result.folder)
+    if replay:
+        shown = ", ".join(replay[:4]) + (f" and {len(replay) - 4} more" if len(replay) > 4 else "")
+        print(f"Sessions to replay in the Rerun viewer ({shown}): "
+              f"study replay {result.folder} --session {replay[-1]}")
     if args.analyze:
         from analysis.report import analyze
 
         analysis = analyze(result.folder)
         print(f"Report and figures: {analysis.report}")
     return 0
+
+
+def _recorded_sessions(folder: Path) -> list[str]:
+    """The sessions of a run folder that have a Rerun recording, in the protocol's order."""
+    from study.recording.files import locate
+
+    try:
+        files = locate(folder)
+    except StudyError:  # (nothing recorded in full)
+        return []
+    return [name for name in (files.name, *files.others)
+            if (folder / "sessions" / f"{name}.rrd").is_file()]
 
 
 def _cmd_status(args: argparse.Namespace) -> int:
@@ -382,7 +390,9 @@ def main(argv: list[str] | None = None) -> int:
         # A file that cannot be written or read (a missing folder, a folder where a file was
         # meant, no space, no permission): the system's words, with the path, in one line.
         where = " -> ".join(str(name) for name in (exc.filename, exc.filename2) if name)
-        reason = exc.strerror or str(exc)
+        reason = exc.strerror or str(exc) or type(exc).__name__
+        if reason == where:  # (some libraries give only the path)
+            reason = type(exc).__name__
         print(f"study: error: {where + ': ' if where else ''}{reason}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:

@@ -35,9 +35,9 @@ import re
 import tomllib
 import types
 import typing
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -49,7 +49,7 @@ from study.recording.config import RecordingConfig
 from study.teaching import TeacherConfig, TeacherKind, TeachingConfig
 from study.world import builtin_maps, load_map
 
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")  # (whole names: fullmatch, not match)
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -109,8 +109,8 @@ class Protocol:
             if not 1 <= getattr(self, key) <= limit:
                 raise ConfigError(f"{key}: expected an integer in 1..{limit}, found "
                                   f"{getattr(self, key)}")
-        if not 0 <= self.seed < 2**63:
-            raise ConfigError(f"seed: expected an integer in 0..2**63-1, found {self.seed}")
+        if self.seed < 0:
+            raise ConfigError(f"seed: expected an integer >= 0, found {self.seed}")
         if not self.conditions:
             raise ConfigError("conditions: expected at least one [[conditions]] table, found none")
 
@@ -232,14 +232,15 @@ class _Reader:
         if hint is int:
             if isinstance(value, bool) or not isinstance(value, int):
                 self.fail(path, f"expected an integer, found {_describe(value)}")
-            if not -2**63 <= value < 2**63:  # (TOML's integers are 64-bit; Python's are not)
-                self.fail(path, f"expected an integer of at most 64 bits, found {value}")
             return value
         if hint is float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 self.fail(path, f"expected a number, found {_describe(value)}")
             if value != value:  # (TOML has nan, but no setting means anything by it)
                 self.fail(path, "expected a number, found nan")
+            if isinstance(value, int) and not -1e308 < value < 1e308:  # (beyond any float)
+                self.fail(path, f"expected a number, found an integer of {len(str(abs(value)))} "
+                          f"digits")
             return float(value)
         if hint is str:
             if not isinstance(value, str):
@@ -337,11 +338,11 @@ def parse_protocol(text: str, *, source: str, base_dir: Path | None = None,
 
 #: Names become file and folder names (with a suffix or a time stamp added): kept well inside
 #: the 255 bytes a file name may have.
-_NAME_LIMIT = 100
+_NAME_LIMIT = 150
 
 
 def _check_name(reader: _Reader, path: str, name: str, origin: str = "") -> None:
-    if not _NAME.match(name):
+    if not _NAME.fullmatch(name):
         reader.fail(path, f"expected letters, digits, '.', '_' or '-', starting with a letter or "
                     f"digit, found '{name}'{origin}")
     if len(name) > _NAME_LIMIT:
@@ -359,8 +360,7 @@ def _teacher_file_problem(data: dict) -> str | None:
     (inner, table), = found.items()
     if not isinstance(table, dict):
         return f"teachers.{inner} = {_describe(table)}"
-    others = sorted(set(data) - {"teachers"})
-    return f"other keys beside it: {', '.join(others)}" if others else None
+    return None  # (the rest of the file is not read: a protocol with one teacher may serve)
 
 
 def _teacher_preset(reader: _Reader, name: str, table: dict) -> TeacherConfig:
@@ -389,11 +389,11 @@ def _teacher_preset(reader: _Reader, name: str, table: dict) -> TeacherConfig:
         reader.fail(f"{path}.file", f"{spec}: not valid TOML: {exc}")
     wrong = _teacher_file_problem(data)
     if wrong:
-        reader.fail(f"{path}.file", f"expected one [teachers.X] table in {spec} (and nothing "
-                    f"else), found {wrong}")
+        reader.fail(f"{path}.file", f"expected one [teachers.X] table in {spec}, found "
+                    f"{wrong}")
     (inner, teacher), = data["teachers"].items()
     # the file's own reader: its messages name the file, its line and its key
-    return _Reader(str(spec), text, spec.parent).build(
+    return _Reader(str(spec), text, base_dir=None).build(
         TeacherConfig, {"label": name, **teacher}, f"teachers.{inner}")
 
 
@@ -567,7 +567,8 @@ def _toml_table(obj: Any, header: str) -> list[str]:
 
 def dump_protocol(protocol: Protocol) -> str:
     """The fully resolved protocol (every default filled in) as TOML text."""
-    out = [f"# Resolved from {protocol.source}" if protocol.source else "# Resolved protocol"]
+    source = "".join(char if char >= " " else "?" for char in protocol.source)  # (one line)
+    out = [f"# Resolved from {source}" if source else "# Resolved protocol"]
     out += [f"{k} = {_toml_value(getattr(protocol, k))}"
             for k in ("name", "description", "seed", "experiments", "problems")]
     out += _toml_table(protocol.recording, "recording")

@@ -47,7 +47,7 @@ from tqdm import tqdm
 
 from study.backends import Backend, BackendSpec, open_backend
 from study.display import missing_display
-from study.errors import RunFolderError, StudyError
+from study.errors import MapError, RunFolderError, StudyError
 from study.protocol import Protocol, dump_protocol
 from study.recording.table import in_order
 from study.results import (
@@ -59,7 +59,7 @@ from study.results import (
     write_atomic,
 )
 from study.session import RecordingPlan, run_session, session_name
-from study.world import builtin_maps
+from study.world import builtin_maps, load_map
 
 #: How often a session may lose its worker (a crash, a kill) before it counts as failed.
 MAX_WORKER_DEATHS = 3
@@ -281,12 +281,17 @@ def _short(text: str, limit: int = 60) -> str:
 
 
 def _map_digests(protocol: Protocol) -> dict[str, str]:
-    """The SHA-256 of each map file the conditions use (built-in maps go by the version)."""
+    """A SHA-256 of the cells (and wrap) of each readable map file the conditions use; built-in
+    maps go by the package version, and comments do not count."""
     digests = {}
     for spec in {condition.world.map for condition in protocol.conditions}:
-        path = Path(spec)
-        if spec not in builtin_maps() and path.is_file():
-            digests[spec] = hashlib.sha256(path.read_bytes()).hexdigest()
+        if spec in builtin_maps():
+            continue
+        try:
+            grid = load_map(spec)
+        except MapError:  # (gone or broken: the sessions that need it fail and say why)
+            continue
+        digests[spec] = hashlib.sha256(repr((grid.rows, grid.wrap)).encode()).hexdigest()
     return digests
 
 
@@ -393,22 +398,23 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     everything = jobs(protocol)
     done = {job for job in everything if is_done(folder, protocol, job)}
     damaged = [job for job in everything if job in done and not _intact(folder, protocol, job)]
+    todo = [job for job in everything if job not in done or job in damaged]
+    skipped = len(everything) - len(todo)
+    record = _read_record(folder)
+    # protocol.toml holds a map file's path, not its cells: what it holds is compared here,
+    # before anything more runs into the folder (a finished sweep is left as it is)
+    current, started_with = _map_digests(protocol), record.get("maps", {})
+    changed = [spec for spec, digest in started_with.items()
+               if spec in current and current[spec] != digest]
+    if changed and todo:
+        raise RunFolderError(f"{folder}: the cells of map file {changed[0]} changed since this "
+                             f"run started (its sessions would mix two maps); run into a new "
+                             f"folder, or with the map as it was")
     if damaged:
         names = ", ".join(session_name(protocol.conditions[job.condition].name, job.experiment)
                           for job in damaged[:5]) + (" ..." if len(damaged) > 5 else "")
         print(f"{protocol.name}: {len(damaged)} finished session(s) with an unreadable table, "
               f"run again: {names}", file=sys.stderr)
-    todo = [job for job in everything if job not in done or job in damaged]
-    skipped = len(everything) - len(todo)
-    record = _read_record(folder)
-    maps = _map_digests(protocol)
-    changed = [spec for spec, digest in record.get("maps", {}).items()
-               if spec in maps and maps[spec] != digest]
-    if changed:
-        # protocol.toml holds the map's path, not its cells: what it holds is compared here
-        raise RunFolderError(f"{folder}: the map file {changed[0]} changed since this run "
-                             f"started (its sessions would mix two maps); run into a new folder, "
-                             f"or with the map as it was")
     record.update({
         "protocol": protocol.name,
         "source": protocol.source,
@@ -418,7 +424,7 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
         "status": "running",
         "failures": [],
         "versions": _versions(),
-        "maps": maps,
+        "maps": {**current, **started_with},  # (what the run started with is kept)
     })
     record.setdefault("started", _now())
     if skipped:

@@ -233,11 +233,15 @@ def test_export_writes_over_nothing_in_a_run_folder(tmp_path, capsys):
         code = main(["export", str(folder), "--session", "none__000", "--out", str(taken)])
         assert code == 2 and "that file holds what was recorded" in capsys.readouterr().err
         assert taken.read_bytes() == before
-    # a new file there, and an earlier export, are fine
-    assert main(["export", str(folder), "--session", "none__000", "--out",
-                 str(folder / "none.csv")]) == 0
-    assert main(["export", str(folder), "--session", "none__000"]) == 0
-    assert main(["export", str(folder), "--session", "none__000"]) == 0
+    # a new file there, and an earlier export, are fine - again and again
+    for _ in range(2):
+        assert main(["export", str(folder), "--session", "none__000", "--out",
+                     str(folder / "none.csv")]) == 0
+        assert main(["export", str(folder), "--session", "none__000"]) == 0
+    (folder / "analysis").mkdir(exist_ok=True)
+    (folder / "analysis" / "mine.parquet").write_bytes(b"not recorded")
+    assert main(["export", str(folder), "--session", "none__000", "--format", "parquet",
+                 "--out", str(folder / "analysis" / "mine.parquet")]) == 0
     # a hidden copy of a cut recording (replay leaves one) is no session to replay
     (folder / "sessions" / ".none__000.cut.rrd").write_bytes(b"")
     capsys.readouterr()
@@ -249,6 +253,9 @@ def test_export_writes_over_nothing_in_a_run_folder(tmp_path, capsys):
 
 
 def test_run_options_beyond_what_a_protocol_may_hold_are_named(tmp_path, capsys):
-    assert main(["run", "--out", str(tmp_path), "--seed", str(2**63), "--quiet"]) == 2
-    assert capsys.readouterr().err.startswith("study: error: --seed: expected an integer in 0..")
+    for option, value, limit in (("--experiments", 100_001, 100_000),
+                                 ("--problems", 100_000_001, 100_000_000)):
+        assert main(["run", "--out", str(tmp_path), option, str(value), "--quiet"]) == 2
+        assert capsys.readouterr().err.startswith(
+            f"study: error: {option}: expected an integer in 1..{limit}, found {value}")
     assert not any(tmp_path.iterdir())

@@ -137,19 +137,22 @@ BAD = [
     ('[[conditions]]\nname = "has space"\n', "line 2: conditions[0].name: expected letters"),
     ('[[conditions]\nname = "a"\n', "not valid TOML: Expected ']]' at the end of an array"),
     # what became a file name too long, or an array too big, mid-run
-    (f'name = "{"n" * 101}"\n[[conditions]]\nname = "a"\n',
-     "line 1: name: expected at most 100 characters, found 101"),
+    (f'name = "{"n" * 151}"\n[[conditions]]\nname = "a"\n',
+     "line 1: name: expected at most 150 characters, found 151"),
+    ('[[conditions]]\nname = "a\\n"\n', "line 2: conditions[0].name: expected letters"),
     (f'[[conditions]]\nname = "{"c" * 300}"\n',
-     "line 2: conditions[0].name: expected at most 100 characters, found 300"),
+     "line 2: conditions[0].name: expected at most 150 characters, found 300"),
     ('[world]\nmax_steps = 9223372036854775807\n[[conditions]]\nname = "a"\n',
      "line 2: world.max_steps: expected an integer in 1..1000000, found 9223372036854775807"),
     ('[learner]\nN = 99999999999999999999999\n[[conditions]]\nname = "a"\n',
-     "line 2: learner.N: expected an integer of at most 64 bits, found 99999999999999999999999"),
+     "line 2: learner.N: expected an integer in 1..1000000, found 99999999999999999999999"),
+    ('[clock]\nstep_s = 1' + '0' * 400 + '\n[[conditions]]\nname = "a"\n',
+     "line 2: clock.step_s: expected a number, found an integer of 401 digits"),
     ('[learner]\nN = 2000000\n[[conditions]]\nname = "a"\n',
      "line 2: learner.N: expected an integer in 1..1000000, found 2000000"),
     ('experiments = 9223372036854775807\n[[conditions]]\nname = "a"\n',
      "line 1: experiments: expected an integer in 1..100000"),
-    ('seed = -1\n[[conditions]]\nname = "a"\n', "line 1: seed: expected an integer in 0..2**63-1"),
+    ('seed = -1\n[[conditions]]\nname = "a"\n', "line 1: seed: expected an integer >= 0, found -1"),
     ('[teaching]\ntiming = "pre"\ntrials = 2147483649\n[[conditions]]\nname = "a"\n',
      "line 3: teaching.trials: expected an integer in 0..1000000, found 2147483649"),
     ('[clock]\nstep_s = 1e300\n[[conditions]]\nname = "a"\n',
@@ -169,7 +172,7 @@ BAD = [
     ('[load]\nw_physical = inf\n[[conditions]]\nname = "a"\n',
      "line 2: load.w_physical: expected a finite number >= 0, found inf"),
     ('[teaching.teacher.human]\nrt_median_s = inf\n[[conditions]]\nname = "a"\n',
-     "line 2: teaching.teacher.human.rt_median_s: expected a finite number, found inf"),
+     "line 2: teaching.teacher.human.rt_median_s: expected a finite number > 0, found inf"),
 ]
 
 
@@ -193,14 +196,14 @@ def test_bad_protocols_fail_with_file_line_key_expected_and_found(tmp_path, caps
 
 def test_infinity_is_taken_where_it_means_something(tmp_path):
     path = tmp_path / "p.toml"
-    path.write_text('[clock]\navailable_s = inf\n[teaching.teacher.human]\nwatch_mean_s = inf\n'
+    path.write_text('[clock]\navailable_s = inf\n[learner]\ntheta_ga = inf\n'
+                    '[teaching.teacher.human]\nwatch_mean_s = 30.0\naway_mean_s = inf\n'
                     'vigilance_tau_s = inf\n[[conditions]]\nname = "a"\n')
-    path.write_text(path.read_text().replace("[[conditions]]", "[learner]\ntheta_ga = inf\n"
-                                             "[[conditions]]"))
     condition = load_protocol(path).conditions[0]
+    human = condition.teaching.teacher.human
     assert condition.learner.theta_ga == float("inf")  # no GA
-    assert condition.clock.available_s == float("inf")
-    assert condition.teaching.teacher.human.vigilance_tau_s == float("inf")
+    assert condition.clock.available_s == float("inf")  # the teacher stays the whole run
+    assert human.vigilance_tau_s == float("inf") and human.away_mean_s == float("inf")
 
 
 def test_a_teacher_preset_must_exist(tmp_path):
@@ -216,13 +219,21 @@ def test_a_teacher_preset_must_exist(tmp_path):
 USES_FILE = '[teachers.x]\nfile = {file}\n[[conditions]]\nname = "a"\n'
 
 
+def test_a_protocol_with_one_teacher_serves_as_a_teacher_file(tmp_path):
+    (tmp_path / "t.toml").write_text('name = "other"\n[teachers.p]\nkind = "noisy_oracle"\n'
+                                     'error_rate = 0.3\n[[conditions]]\nname = "b"\n')
+    path = tmp_path / "p.toml"
+    path.write_text('[teachers.x]\nfile = "t.toml"\n[[conditions]]\nname = "a"\n'
+                    '[conditions.teaching]\ntiming = "anytime"\nbudget = 2\nteacher = "x"\n')
+    teacher = load_protocol(path).conditions[0].teaching.teacher
+    assert (teacher.kind.value, teacher.error_rate, teacher.name) == ("noisy_oracle", 0.3, "x")
+
+
 @pytest.mark.parametrize(("file", "content", "fragment"), [
     ("5", None, "p.toml, line 2: teachers.x.file: expected a file name (a string), found an "
                 "integer 5"),
     ('"t.toml"', b"\xff\xfe[teachers.p]\n", "t.toml: expected a readable teacher file, found: "
                                              "'utf-8' codec can't decode"),
-    ('"t.toml"', b'top = 1\n[teachers.p]\nkind = "oracle"\n',
-     "found other keys beside it: top"),
     ('"t.toml"', b'[teachers.p]\n[teachers.q]\n', "found 2 tables"),
     ('""', None, "teachers.x.file: expected a file name (a string), found a string ''"),
     ('"t.toml"', b"teachers = 5\n", "expected one [teachers.X] table in "),
@@ -276,8 +287,9 @@ def test_a_name_taken_from_the_file_name_says_so(tmp_path):
     path = tmp_path / "my protocol.toml"
     path.write_text('[[conditions]]\nname = "a"\n')
     with pytest.raises(ProtocolError, match=r"name: expected letters, digits, '\.', '_' or '-', "
-                                            r"starting with a letter or digit, found 'my protocol' \(taken from the file's name; "
-                                            r"set name = \"\.\.\.\"\)"):
+                                            r"starting with a letter or digit, found 'my "
+                                            r"protocol' \(taken from the file's name; set "
+                                            r"name = \"\.\.\.\"\)"):
         load_protocol(path)
 
 

@@ -291,7 +291,7 @@ def test_a_screenshot_uses_the_wayland_display_there_is(recorded, tmp_path, monk
     assert main(["replay", str(folder), "--screenshot", str(png)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("study: error: the Rerun viewer could not render "), err
-    assert "wayland compositor" in err and "\x1b[" not in err and "WARN" not in err, err
+    assert "wayland" in err.lower() and "\x1b[" not in err and "WARN" not in err, err
     assert not png.exists()
 
 

@@ -212,12 +212,25 @@ def test_a_resume_refuses_a_map_file_that_changed(tmp_path):
         Condition(name="a", world=WorldConfig(map=str(woods))),))
     folder = tmp_path / "run"
     run_protocol(protocol, run_dir=folder, progress=False)
+    original = woods.read_text()
+    woods.write_text(original.replace("QQF", "OOF", 1))  # another map, same path
+    # a finished sweep is left as it is: nothing more would run into it
+    assert run_protocol(protocol, run_dir=folder, progress=False).skipped == 2
     (folder / "sessions" / "a__001.parquet").unlink()
-    woods.write_text(woods.read_text().replace("QQF", "OOF", 1))  # another map, same path
-    with pytest.raises(RunFolderError, match=f"the map file {woods} changed since this run "
-                                             f"started"):
+    with pytest.raises(RunFolderError, match=f"the cells of map file {woods} changed since "
+                                             f"this run started"):
         run_protocol(protocol, run_dir=folder, progress=False)
     assert not (folder / "sessions" / "a__001.parquet").exists()  # nothing ran
+    # a resume while the map is missing does not forget what it was
+    woods.unlink()
+    with pytest.raises(SweepFailed):
+        run_protocol(protocol, run_dir=folder, progress=False)
+    woods.write_text(original.replace("QQF", "OOF", 1))
+    with pytest.raises(RunFolderError, match="changed since this run started"):
+        run_protocol(protocol, run_dir=folder, progress=False)
+    # the same cells with a comment added are the same map
+    woods.write_text("# a note\n" + original)
+    assert run_protocol(protocol, run_dir=folder, progress=False).skipped == 1
 
 
 def test_only_a_few_sessions_are_in_flight_at_once(tmp_path):

@@ -245,18 +245,26 @@ def _viewer_failure(output: str) -> str:
     return " / ".join(errors or lines[-3:]) or "no output"
 
 
+#: What a run folder holds besides its sessions/ (analysis/ is made again by study analyze).
+_RUN_FILES = ("protocol.toml", "run.json", "problems.parquet", "events.parquet", "load.parquet",
+              "summary.md", "summary.csv")
+
+
 def _overwrites_a_record(files: SessionFiles, target: Path) -> bool:
-    """Whether writing ``target`` would replace something recorded: an existing file of the
-    session's folder or, for a run folder's session, of the whole run folder (tables, other
-    sessions, protocol.toml, run.json), exports excepted."""
-    if not target.is_file():
-        return False
-    if target.name.endswith((".events.csv", ".export.parquet")):  # what export writes
+    """Whether writing ``target`` would replace something recorded: a file of the session
+    (``NAME.*``) or, for a run folder's session, any session's file or the run's own files;
+    export's own default outputs excepted."""
+    if not target.is_file() or target.name.endswith((".events.csv", ".export.parquet")):
         return False
     folder = next(path.parent for path in (files.events, files.rrd) if path is not None)
-    if folder.name == "sessions" and (folder.parent / "protocol.toml").is_file():
-        folder = folder.parent
-    return target.resolve().is_relative_to(folder.resolve())
+    target, folder = target.resolve(), folder.resolve()
+    if target.parent != folder and target.parent != folder.parent:
+        return False
+    run_folder = folder.name == "sessions" and (folder.parent / "protocol.toml").is_file()
+    if target.parent == folder:
+        return target.name.startswith(f"{files.name}.") or (
+            run_folder and target.name.endswith((".parquet", ".rrd", ".arrows")))
+    return run_folder and target.name in _RUN_FILES
 
 
 def export_events(files: SessionFiles, fmt: str, out: Path | None = None) -> Path:

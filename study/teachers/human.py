@@ -79,17 +79,14 @@ class HumanFactors:
         non_negative = ("rt_log_sd", "exg_sigma_s", "exg_tau_s", "audible_extra_s",
                         "away_mean_s", "dwell_log_sd")
         shares = ("lapse_rate", "vigilance_drop", "move_error_rate")
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"{name}: expected a number > 0, found {getattr(self, name)!r}")
-        for name in non_negative:
-            if not getattr(self, name) >= 0:
-                raise ConfigError(f"{name}: expected a number >= 0, found "
-                                  f"{getattr(self, name)!r}")
-        for name in ("rt_median_s", "rt_log_sd", "exg_mu_s", "exg_sigma_s", "exg_tau_s",
-                     "audible_extra_s", "dwell_log_sd"):
-            if math.isinf(getattr(self, name)):  # (a reaction that never comes stalls the clock)
-                raise ConfigError(f"{name}: expected a finite number, found inf")
+        for name in positive + non_negative:
+            value = getattr(self, name)
+            strict = name in positive
+            # an endless reaction would stall the clock; no decrement or never away may be inf
+            finite = name not in ("vigilance_tau_s", "away_mean_s")
+            if not ((value > 0 if strict else value >= 0) and (not finite or value < math.inf)):
+                raise ConfigError(f"{name}: expected a {'finite ' if finite else ''}number "
+                                  f"{'>' if strict else '>='} 0, found {value!r}")
         for name in shares:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{name}: expected a probability in [0, 1], found "
