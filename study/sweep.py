@@ -157,15 +157,20 @@ def is_done(folder: Path, protocol: Protocol, job: Job) -> bool:
                                          job.experiment))
 
 
-def _intact(folder: Path, protocol: Protocol, job: Job) -> bool:
-    """Whether a finished session's tables can be read (their Parquet footers), so that a
-    resume runs again a session whose file was cut or damaged since."""
+def readable(folder: Path, name: str) -> bool:
+    """Whether a finished session's tables can be read (their Parquet footers): a resume runs
+    again a session whose file was cut or damaged since."""
     for table in TABLES:
         try:
-            pq.read_metadata(session_path(folder, protocol, job, table))
+            pq.read_metadata(session_file(folder, name, table))
         except (OSError, pa.ArrowException):
             return False
     return True
+
+
+def _intact(folder: Path, protocol: Protocol, job: Job) -> bool:
+    return readable(folder, session_name(protocol.conditions[job.condition].name,
+                                         job.experiment))
 
 
 def recording_plan(protocol: Protocol, job: Job, folder: Path,
@@ -593,6 +598,8 @@ class SweepStatus:
     failures: list[dict] = field(default_factory=list)
     updated: str | None = None
     backend: str | None = None
+    damaged: list[str] = field(default_factory=list)
+    """Sessions written once whose tables can no longer be read (a resume runs them again)."""
 
     def report(self) -> str:
         """Lines for the terminal."""
@@ -609,6 +616,9 @@ class SweepStatus:
         for failure in self.failures:
             lines.append(f"failed     {failure['session']} (seed {failure['seed']}): "
                          f"{failure['error']}")
+        if self.damaged:
+            lines.append(f"damaged    {', '.join(self.damaged)}: a table can no longer be read; "
+                         f"a resume runs them again")
         if self.done < self.total:
             lines.append(f"to finish: study run {self.folder / 'protocol.toml'} --run-dir "
                          f"{self.folder}")
@@ -639,17 +649,21 @@ def sweep_status(folder: Path) -> SweepStatus:
                              f"(name, experiments, conditions), found {found}") from None
     record = _read_record(folder)
     by_condition: dict[str, tuple[int, int]] = {}
+    damaged = []
     for condition in conditions:
-        count = sum(finished(folder, session_name(condition, e)) for e in range(experiments))
-        by_condition[condition] = (count, experiments)
+        names = [session_name(condition, e) for e in range(experiments)]
+        there = [name for name in names if finished(folder, name)]
+        broken = [name for name in there if not readable(folder, name)]
+        damaged += broken
+        by_condition[condition] = (len(there) - len(broken), experiments)
     done = sum(count for count, _ in by_condition.values())
     total = len(conditions) * experiments
     status = record.get("status", "unknown")
     if status == "running" and done == total:
         status = "finished, not yet combined"
     elif status == "complete" and done < total:
-        status = "incomplete (sessions were removed after it completed)"
+        status = "incomplete (sessions were removed or damaged after it completed)"
     return SweepStatus(folder=folder, protocol=name, status=status, total=total,
                        done=done, by_condition=by_condition,
                        failures=record.get("failures", []), updated=record.get("updated"),
-                       backend=record.get("backend"))
+                       backend=record.get("backend"), damaged=damaged)

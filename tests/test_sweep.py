@@ -188,6 +188,10 @@ def test_a_resume_runs_again_a_session_whose_table_was_damaged(tmp_path, capsys)
     complete = {t: (folder / f"{t}.parquet").read_bytes() for t in ("problems", "events", "load")}
     damaged = folder / "sessions" / "a__001.parquet"
     damaged.write_bytes(damaged.read_bytes()[:100])  # cut short after it was written
+    status = sweep_status(folder)
+    assert (status.done, status.damaged) == (5, ["a__001"])
+    assert "damaged    a__001: a table can no longer be read; a resume runs them again" in \
+        status.report()
     result = run_protocol(small_protocol(), run_dir=folder, progress=False)
     assert "1 finished session(s) with an unreadable table, run again: a__001" in \
         capsys.readouterr().err
