@@ -15,7 +15,7 @@ import select
 import sys
 from pathlib import Path
 
-from study.errors import ConfigError, StudyError
+from study.errors import ConfigError, StudyError, os_error_text
 
 DEFAULT_PROTOCOL = "quickstart"
 
@@ -389,11 +389,7 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         # A file that cannot be written or read (a missing folder, a folder where a file was
         # meant, no space, no permission): the system's words, with the path, in one line.
-        where = " -> ".join(str(name) for name in (exc.filename, exc.filename2) if name)
-        reason = exc.strerror or str(exc) or type(exc).__name__
-        if reason == where:  # (some libraries give only the path)
-            reason = type(exc).__name__
-        print(f"study: error: {where + ': ' if where else ''}{reason}", file=sys.stderr)
+        print(f"study: error: {os_error_text(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
         folder = getattr(exc, "folder", None)

@@ -32,6 +32,15 @@ class RunFolderError(StudyError):
     """A run folder that is missing, incomplete or not a run folder."""
 
 
+def os_error_text(exc: OSError) -> str:
+    """An operating-system error in one line: the path(s), then the system's reason."""
+    where = " -> ".join(str(name) for name in (exc.filename, exc.filename2) if name)
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    if reason == where:  # (some libraries give only the path)
+        reason = type(exc).__name__
+    return f"{where}: {reason}" if where else reason
+
+
 def did_you_mean(word: str, choices: Iterable[str],
                  aliases: Mapping[str, str] | None = None) -> str:
     """Return ``" (did you mean 'x'?)"`` for the closest choice, or ``""`` when none is close.

@@ -22,6 +22,7 @@ finished sessions and runs the rest.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import datetime as dt
 import hashlib
 import json
@@ -47,7 +48,7 @@ from tqdm import tqdm
 
 from study.backends import Backend, BackendSpec, open_backend
 from study.display import missing_display
-from study.errors import MapError, RunFolderError, StudyError
+from study.errors import MapError, RunFolderError, StudyError, os_error_text
 from study.protocol import Protocol, dump_protocol
 from study.recording.table import in_order
 from study.results import (
@@ -465,6 +466,14 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
             record.update(status="interrupted", updated=_now(), pool_restarts=backend.restarts)
             _write_record(folder, record)
             raise SweepInterrupted(folder, record["sessions_done"], len(everything)) from None
+        except OSError as exc:  # the run folder's disk full or gone, say: the rest is kept
+            record.update(status="interrupted", updated=_now())
+            with contextlib.suppress(OSError):
+                _write_record(folder, record)
+            raise RunFolderError(
+                f"{os_error_text(exc)}; the {record['sessions_done']} finished session(s) are "
+                f"kept in {folder}; to finish: study run {folder / 'protocol.toml'} --run-dir "
+                f"{folder}") from None
         except BaseException:
             record.update(status="interrupted", updated=_now())
             _write_record(folder, record)

@@ -209,6 +209,21 @@ def test_a_resume_runs_again_a_session_whose_table_was_damaged(tmp_path, capsys)
         sweep_status(folder)
 
 
+def test_a_session_that_cannot_be_written_stops_the_sweep_with_how_to_finish(tmp_path):
+    folder = tmp_path / "run"
+    run_protocol(small_protocol(), run_dir=folder, progress=False)
+    for path in (folder / "sessions").glob("b__001.*"):
+        path.unlink()
+    (folder / "sessions" / "b__001.parquet").mkdir()  # in the way of the problems table
+    with pytest.raises(RunFolderError) as info:
+        run_protocol(small_protocol(), run_dir=folder, progress=False)
+    message = str(info.value)
+    assert "b__001.parquet" in message and "the 5 finished session(s) are kept in" in message
+    assert f"to finish: study run {folder / 'protocol.toml'} --run-dir {folder}" in message
+    assert json.loads((folder / "run.json").read_text())["status"] == "interrupted"
+    assert (folder / "sessions" / "a__000.parquet").is_file()
+
+
 def test_a_resume_refuses_a_map_file_that_changed(tmp_path):
     woods = tmp_path / "woods.txt"
     woods.write_text((resources.files("study.world") / "maps" / "woods2.txt").read_text())
