@@ -35,10 +35,10 @@ class RunFolderError(StudyError):
 def os_error_text(exc: OSError) -> str:
     """An operating-system error in one line: the path(s), then the system's reason."""
     where = " -> ".join(str(name) for name in (exc.filename, exc.filename2) if name)
-    reason = exc.strerror or str(exc) or type(exc).__name__
-    if reason == where:  # (some libraries give only the path)
-        reason = type(exc).__name__
-    return f"{where}: {reason}" if where else reason
+    if exc.strerror:
+        return f"{where}: {exc.strerror}" if where else exc.strerror
+    # (raised by a library with its own words, or none: say what kind of error it was)
+    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
 
 
 def did_you_mean(word: str, choices: Iterable[str],
