@@ -383,7 +383,7 @@ def _teacher_preset(reader: _Reader, name: str, table: dict) -> TeacherConfig:
         text = spec.read_text(encoding="utf-8-sig")
         data = tomllib.loads(text)
     except (OSError, UnicodeDecodeError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        reason = getattr(exc, "strerror", None) or exc  # (the path is said once, first)
         reader.fail(f"{path}.file", f"{spec}: expected a readable teacher file, found: {reason}")
     except tomllib.TOMLDecodeError as exc:
         reader.fail(f"{path}.file", f"{spec}: not valid TOML: {exc}")

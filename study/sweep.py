@@ -141,10 +141,14 @@ def session_file(folder: Path, name: str, table: str = "problems") -> Path:
     return folder / "sessions" / f"{name}{suffix}.parquet"
 
 
+def job_name(protocol: Protocol, job: Job) -> str:
+    """The session name of a job (its condition and experiment)."""
+    return session_name(protocol.conditions[job.condition].name, job.experiment)
+
+
 def session_path(folder: Path, protocol: Protocol, job: Job, table: str = "problems") -> Path:
     """Where one of a session's tables is written."""
-    name = session_name(protocol.conditions[job.condition].name, job.experiment)
-    return session_file(folder, name, table)
+    return session_file(folder, job_name(protocol, job), table)
 
 
 def finished(folder: Path, name: str) -> bool:
@@ -154,8 +158,7 @@ def finished(folder: Path, name: str) -> bool:
 
 def is_done(folder: Path, protocol: Protocol, job: Job) -> bool:
     """Whether the session finished in ``folder`` (its tables are all there)."""
-    return finished(folder, session_name(protocol.conditions[job.condition].name,
-                                         job.experiment))
+    return finished(folder, job_name(protocol, job))
 
 
 def readable(folder: Path, name: str) -> bool:
@@ -169,10 +172,6 @@ def readable(folder: Path, name: str) -> bool:
     return True
 
 
-def _intact(folder: Path, protocol: Protocol, job: Job) -> bool:
-    return readable(folder, session_name(protocol.conditions[job.condition].name,
-                                         job.experiment))
-
 
 def recording_plan(protocol: Protocol, job: Job, folder: Path,
                    viewer: str | None = None) -> RecordingPlan:
@@ -180,7 +179,7 @@ def recording_plan(protocol: Protocol, job: Job, folder: Path,
     recording = protocol.recording
     if not recording.is_full(job.experiment):
         return RecordingPlan()
-    name = session_name(protocol.conditions[job.condition].name, job.experiment)
+    name = job_name(protocol, job)
     return RecordingPlan.full(folder / "sessions", name, rerun=recording.rerun, viewer=viewer,
                               flush_interval_s=recording.flush_interval_s)
 
@@ -402,9 +401,9 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     open_run_folder(folder, protocol)
     _clean_temporaries(folder)
     everything = jobs(protocol)
-    done = {job for job in everything if is_done(folder, protocol, job)}
-    damaged = [job for job in everything if job in done and not _intact(folder, protocol, job)]
-    todo = [job for job in everything if job not in done or job in damaged]
+    # (a session whose tables are all there but one cannot be read is run again)
+    todo = [job for job in everything if not readable(folder, job_name(protocol, job))]
+    damaged = [job for job in todo if is_done(folder, protocol, job)]
     skipped = len(everything) - len(todo)
     record = _read_record(folder)
     # protocol.toml holds a map file's path, not its cells: what it holds is compared here,
@@ -417,8 +416,8 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
                              f"run started (its sessions would mix two maps); run into a new "
                              f"folder, or with the map as it was")
     if damaged:
-        names = ", ".join(session_name(protocol.conditions[job.condition].name, job.experiment)
-                          for job in damaged[:5]) + (" ..." if len(damaged) > 5 else "")
+        names = ", ".join(job_name(protocol, job) for job in damaged[:5]) + (
+            " ..." if len(damaged) > 5 else "")
         print(f"{protocol.name}: {len(damaged)} finished session(s) with an unreadable table, "
               f"run again: {names}", file=sys.stderr)
     record.update({

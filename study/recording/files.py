@@ -245,7 +245,11 @@ def _viewer_failure(output: str) -> str:
     return " / ".join(errors or lines[-3:]) or "no output"
 
 
-#: What a run folder holds besides its sessions/ (analysis/ is made again by study analyze).
+#: What export writes beside a session by default, by format (never a file of the recording).
+_EXPORT_SUFFIXES = {"csv": ".events.csv", "parquet": ".export.parquet"}
+
+#: What a run folder holds besides its sessions/ (analysis/ is made again by study analyze);
+#: the names study.sweep writes (the recording layer cannot ask it: sweep depends on it).
 _RUN_FILES = ("protocol.toml", "run.json", "problems.parquet", "events.parquet", "load.parquet",
               "summary.md", "summary.csv")
 
@@ -254,7 +258,7 @@ def _overwrites_a_record(files: SessionFiles, target: Path) -> bool:
     """Whether writing ``target`` would replace something recorded: a file of the session
     (``NAME.*``) or, for a run folder's session, any session's file or the run's own files;
     export's own default outputs excepted."""
-    if not target.is_file() or target.name.endswith((".events.csv", ".export.parquet")):
+    if not target.is_file() or target.name.endswith(tuple(_EXPORT_SUFFIXES.values())):
         return False
     folder = next(path.parent for path in (files.events, files.rrd) if path is not None)
     target, folder = target.resolve(), folder.resolve()
@@ -276,8 +280,7 @@ def export_events(files: SessionFiles, fmt: str, out: Path | None = None) -> Pat
     if files.events is None:
         raise RunFolderError(f"session {files.name}: expected an event table "
                              f"({files.name}{TABLE_SUFFIX}), found none")
-    target = out or files.events.with_name(f"{files.name}.events.csv" if fmt == "csv" else
-                                           f"{files.name}.export.parquet")
+    target = out or files.events.with_name(files.name + _EXPORT_SUFFIXES[fmt])
     if target.is_dir():
         raise RunFolderError(f"--out {target}: expected a file to write, found a folder")
     if not target.parent.is_dir():
