@@ -49,6 +49,9 @@ class TeacherState(enum.Enum):
     TEACHING = "teaching"  #: operating the robot
 
 
+_STATE_VALUES = {state: state.value for state in TeacherState}
+
+
 @dataclass(frozen=True, kw_only=True, slots=True)
 class ClockConfig:
     """The session clock: how long things take, in simulated seconds."""
@@ -188,7 +191,9 @@ class ScheduledSession:
         self.problems = problems
         self.on_problem = on_problem
         self.load = load or LoadConfig()
-        self.tally = _LoadTally()
+        #: the running load, read only by the ``metric`` events of a full recording (kept
+        #: there alone: every state change updates it, on the scheduler's hottest path)
+        self.tally: _LoadTally | None = _LoadTally() if recorder.full else None
         self.totals = _Counts()  # over the session, for the running load metrics
         self.mode: str | None = None
         self.timing = teaching.timing
@@ -333,18 +338,20 @@ class ScheduledSession:
         state = self._base_state()
         if state is not self.state:
             self.state = state
-            value = state.value
-            self.tally.move_to(value, self.env.now)
+            value = _STATE_VALUES[state]  # (an enum's .value is a descriptor call)
+            if self.tally is not None:
+                self.tally.move_to(value, self.env.now)
             self.recorder.emit("teacher_state", state=value)
 
     def _ready(self, on: bool) -> None:
-        self.tally.advance(self.env.now)
-        self.tally.ready = on
+        if self.tally is not None:
+            self.tally.advance(self.env.now)
+            self.tally.ready = on
         self.recorder.emit("ready", on=on)
 
     def _emit_load(self) -> None:
         """The teacher's load so far, as ``metric`` events (the running view of the load)."""
-        if not self.recorder.full:
+        if self.tally is None:  # (kept by full recordings only)
             return
         self.tally.advance(self.env.now)
         window = min(self.clock.available_s, self.env.now)
