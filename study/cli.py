@@ -389,6 +389,9 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         # A file that cannot be written or read (a missing folder, a folder where a file was
         # meant, no space, no permission): the system's words, with the path, in one line.
+        # A bug that raises one looks the same: STUDY_TRACEBACK=1 shows where it came from.
+        if os.environ.get("STUDY_TRACEBACK", "") not in ("", "0"):
+            raise
         print(f"study: error: {os_error_text(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:

@@ -214,6 +214,17 @@ def test_a_file_that_cannot_be_written_ends_in_one_line(tmp_path, capsys):
     assert occupied.read_text() == "not a folder"
 
 
+def test_study_traceback_shows_where_a_file_error_came_from(tmp_path, monkeypatch):
+    occupied = tmp_path / "a-file"
+    occupied.write_text("not a folder")
+    monkeypatch.setenv("STUDY_TRACEBACK", "1")
+    with pytest.raises(NotADirectoryError) as raised:
+        main(["run", "--out", str(occupied), "--experiments", "1", "--problems", "5", "--quiet",
+              "--no-analyze"])
+    assert raised.value.filename is not None and str(occupied) in raised.value.filename
+    assert occupied.read_text() == "not a folder"
+
+
 @pytest.mark.parametrize("value", ["nan", "-5", "inf", "many"])
 def test_analyze_takes_a_target_that_can_be_reached(tmp_path, capsys, value):
     with pytest.raises(SystemExit) as exit_:
