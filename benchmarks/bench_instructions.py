@@ -11,7 +11,7 @@ the compiled kernels run at different rates).
 
 Needs valgrind (``apt install valgrind``); takes some two minutes per session.
 
-Usage: python benchmarks/bench_instructions.py [--problems 2000] [--only bare|scheduled]
+Usage: python benchmarks/bench_instructions.py [--problems 2000] [--only SESSION ...]
 """
 
 from __future__ import annotations
@@ -25,7 +25,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-SESSIONS = ("bare", "scheduled")
+#: the sessions of bench_scheduler.py: its bare loop, taught inline loop, scheduled session with
+#: the simulated person, and scheduled session with a teacher who never steps in
+SESSIONS = ("bare", "inline", "scheduled", "quiet")
 
 
 def _count(session: str, problems: int, seed: int) -> None:
@@ -33,7 +35,8 @@ def _count(session: str, problems: int, seed: int) -> None:
     sys.path.insert(0, str(Path(__file__).parent))
     import bench_scheduler as bench
 
-    run = bench.bare if session == "bare" else bench.scheduled
+    run = {"bare": bench.bare, "inline": bench.taught_inline, "scheduled": bench.scheduled,
+           "quiet": lambda problems, seed: bench.scheduled(problems, seed, judging=False)}[session]
     run(20, seed)
     run(200, seed)
     control = ["callgrind_control", "--instr"]
@@ -63,7 +66,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", type=int, default=2000)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--only", choices=SESSIONS)
+    parser.add_argument("--only", choices=SESSIONS, nargs="+",
+                        help="these sessions (default: bare and scheduled)")
     parser.add_argument("--inside", choices=SESSIONS, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.inside:
@@ -73,14 +77,15 @@ def main() -> None:
         sys.exit("bench_instructions: needs valgrind and callgrind_control on PATH "
                  "(apt install valgrind)")
     per_step = {}
-    for session in [args.only] if args.only else SESSIONS:
+    for session in args.only or ("bare", "scheduled"):
         steps, instructions = _measure(session, args.problems, args.seed)
         per_step[session] = instructions / steps
         print(f"  {session:9s} {steps:7,d} steps {instructions / 1e9:7.3f} G instructions "
               f"{per_step[session] / 1e3:7.1f} k per step", flush=True)
-    if len(per_step) == 2:
-        print(f"  scheduled / bare, steps per instruction: "
-              f"{per_step['bare'] / per_step['scheduled']:.3f}")
+    for session in ("inline", "scheduled", "quiet"):
+        if "bare" in per_step and session in per_step:
+            print(f"  {session} / bare, steps per instruction: "
+                  f"{per_step['bare'] / per_step[session]:.3f}")
 
 
 if __name__ == "__main__":
