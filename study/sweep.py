@@ -516,7 +516,12 @@ def _check_batch(protocol: Protocol) -> None:
             try:
                 ReplayTeacher.read_session(Path(teaching.teacher.session))
             except StudyError as exc:
-                raise StudyError(f"{where}: teaching.teacher.session: {exc}") from None
+                # a named teacher's session is set in its [teachers.NAME] table (or in the
+                # teacher file that table names), not in the condition: say which teacher
+                label = teaching.teacher.label
+                key = f"teaching.teacher ('{label}').session" if label else \
+                    "teaching.teacher.session"
+                raise StudyError(f"{where}: {key}: {exc}") from None
 
 
 def _write_session(folder: Path, protocol: Protocol, job: Job, tables: dict) -> None:

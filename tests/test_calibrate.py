@@ -413,6 +413,18 @@ def test_a_replayed_session_is_found_from_the_protocol_and_checked_before_a_run(
         err = capsys.readouterr().err
         assert err.startswith(f"study: error: {protocol}: conditions[0] ('again'): "
                               f"teaching.teacher.session: ") and found in err, err
+    # a named teacher's session names the teacher (its [teachers.NAME], here from a file)
+    (tmp_path / "study" / "teacher.toml").write_text(
+        '[teachers.recorded]\nkind = "replay"\nsession = "nobody__000.events.arrows"\n')
+    named = ('experiments = 1\nproblems = 4\n[teachers.mine]\nfile = "teacher.toml"\n'
+             '[[conditions]]\nname = "again"\n[conditions.teaching]\ntiming = "pre"\n'
+             'trials = 2\nteacher = "mine"\n')
+    protocol.write_text(named)
+    capsys.readouterr()
+    assert main(["run", str(protocol), *out]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"study: error: {protocol}: conditions[0] ('again'): teaching.teacher "
+                          f"('mine').session: ") and "found nothing there" in err, err
     # the finished run still analyses after the replayed session has gone
     (tmp_path / "study" / "person__000.events.arrows").unlink()
     assert main(["analyze", str(run)]) == 0
