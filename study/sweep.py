@@ -285,6 +285,24 @@ def _short(text: str, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
+def _replayed_digests(protocol: Protocol) -> dict[str, str]:
+    """A SHA-256 of what each replay teacher replays (its recorded session's taught steps,
+    reaction times and share of requests answered), by the session's path."""
+    from study.teachers.replay import ReplayTeacher
+    from study.teaching import TeacherKind, Timing
+
+    digests = {}
+    for spec in {condition.teaching.teacher.session for condition in protocol.conditions
+                 if condition.teaching.timing is not Timing.NONE
+                 and condition.teaching.teacher.kind is TeacherKind.REPLAY}:
+        try:
+            replayed = ReplayTeacher.read_session(Path(spec))
+        except StudyError:  # (gone: refused before a run, see _check_batch)
+            continue
+        digests[spec] = hashlib.sha256(repr(replayed).encode()).hexdigest()
+    return digests
+
+
 def _map_digests(protocol: Protocol) -> dict[str, str]:
     """A SHA-256 of the cells (and wrap) of each readable map file the conditions use; built-in
     maps go by the package version, and comments do not count."""
@@ -406,15 +424,22 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     damaged = [job for job in todo if is_done(folder, protocol, job)]
     skipped = len(everything) - len(todo)
     record = _read_record(folder)
-    # protocol.toml holds a map file's path, not its cells: what it holds is compared here,
-    # before anything more runs into the folder (a finished sweep is left as it is)
-    current, started_with = _map_digests(protocol), record.get("maps", {})
-    changed = [spec for spec, digest in started_with.items()
-               if spec in current and current[spec] != digest]
-    if changed and todo:
-        raise RunFolderError(f"{folder}: the cells of map file {changed[0]} changed since this "
-                             f"run started (its sessions would mix two maps); run into a new "
-                             f"folder, or with the map as it was")
+    # protocol.toml holds the paths of map files and replayed sessions, not what they hold:
+    # that is compared here, before anything more runs into the folder (a finished sweep is
+    # left as it is). What the run started with is kept, also through a resume without them.
+    inputs = {}
+    for key, digests, what, mixed, thing in (
+            ("maps", _map_digests, "the cells of map file", "mix two maps", "map"),
+            ("replayed", _replayed_digests, "the taught steps of recorded session",
+             "replay two teachers", "session")):
+        current, started_with = digests(protocol), record.get(key, {})
+        changed = [spec for spec, digest in started_with.items()
+                   if spec in current and current[spec] != digest]
+        if changed and todo:
+            raise RunFolderError(f"{folder}: {what} {changed[0]} changed since this run "
+                                 f"started (its sessions would {mixed}); run into a new "
+                                 f"folder, or with the {thing} as it was")
+        inputs[key] = {**current, **started_with}
     if damaged:
         names = ", ".join(job_name(protocol, job) for job in damaged[:5]) + (
             " ..." if len(damaged) > 5 else "")
@@ -429,7 +454,7 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
         "status": "running",
         "failures": [],
         "versions": _versions(),
-        "maps": {**current, **started_with},  # (what the run started with is kept)
+        **inputs,
     })
     record.setdefault("started", _now())
     if skipped:

@@ -252,6 +252,35 @@ def test_a_resume_refuses_a_map_file_that_changed(tmp_path):
     assert run_protocol(protocol, run_dir=folder, progress=False).skipped == 1
 
 
+def test_a_resume_refuses_a_replayed_session_that_changed(tmp_path):
+    from study.session import RecordingPlan, build_session
+    from study.teaching import TeacherConfig, TeacherKind, TeachingConfig, Timing
+
+    def record_a_teacher(seed: int) -> None:
+        taught = Condition(name="person", teaching=TeachingConfig(
+            timing=Timing.ANYTIME, budget=5, teacher=TeacherConfig(kind=TeacherKind.ORACLE)))
+        build_session(taught, 0, run_seed=seed, problems=30,
+                      plan=RecordingPlan.full(tmp_path, "person__000", rerun=False)).run()
+
+    record_a_teacher(seed=1)
+    session = tmp_path / "person__000.events.arrows"
+    protocol = small_protocol(experiments=2, problems=5, conditions=(Condition(
+        name="again", teaching=TeachingConfig(timing=Timing.PRE, trials=2, teacher=TeacherConfig(
+            kind=TeacherKind.REPLAY, session=str(session)))),))
+    folder = tmp_path / "run"
+    run_protocol(protocol, run_dir=folder, progress=False)
+    assert str(session) in json.loads((folder / "run.json").read_text())["replayed"]
+    (folder / "sessions" / "again__001.parquet").unlink()
+    record_a_teacher(seed=2)  # another person's session, same path
+    with pytest.raises(RunFolderError, match=f"the taught steps of recorded session {session} "
+                                             f"changed since this run started \\(its sessions "
+                                             f"would replay two teachers\\)"):
+        run_protocol(protocol, run_dir=folder, progress=False)
+    assert not (folder / "sessions" / "again__001.parquet").exists()  # nothing ran
+    record_a_teacher(seed=1)  # the same taught steps again: the resume goes on
+    assert run_protocol(protocol, run_dir=folder, progress=False).skipped == 1
+
+
 def test_only_a_few_sessions_are_in_flight_at_once(tmp_path):
     # The sweep never holds the whole sweep: it keeps about two sessions per worker submitted
     # and takes each result off the executor as it completes.
