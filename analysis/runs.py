@@ -18,7 +18,8 @@ import pandas as pd
 import pyarrow.parquet as pq
 
 from study.errors import RunFolderError, StudyError
-from study.protocol import Protocol, load_protocol
+from study.protocol import Protocol
+from study.sweep import stored_protocol
 from study.recording.table import JOURNAL_SUFFIX, read_events
 from study.results import PROBLEM_SCHEMA, t_quantile_975
 
@@ -56,7 +57,7 @@ def load_run(folder: Path) -> Run:
         raise RunFolderError(f"{folder}: expected protocol.toml in a run folder, found none "
                              f"(is this a run folder made by 'study run'?)")
     try:
-        protocol = load_protocol(protocol_file)
+        protocol = stored_protocol(folder)  # (its map files as the run had them)
     except StudyError as exc:
         raise RunFolderError(f"{folder}: its protocol.toml does not load: {exc}") from None
     record_file = folder / "run.json"

@@ -60,9 +60,10 @@ from scipy import optimize, stats
 
 from study.errors import ProtocolError, StudyError
 from study.load_model import log_end
-from study.protocol import Condition, load_protocol
+from study.protocol import Condition
 from study.recording.files import locate
 from study.recording.table import TABLE_SUFFIX, read_events
+from study.sweep import stored_protocol
 from study.teachers.human import DwellModel, HumanFactors, ReactionModel
 from study.teaching import CueKind, Timing
 from study.world import grid_tables, load_map
@@ -469,7 +470,7 @@ def _session_context(events_path: Path, events: pd.DataFrame,
     name = str(starts.iloc[0]) if len(starts) else events_path.name.split("__")[0]
     if protocol_file not in protocols:
         try:
-            protocols[protocol_file] = load_protocol(protocol_file)
+            protocols[protocol_file] = stored_protocol(run)  # (its maps as the run had them)
         except ProtocolError as exc:
             protocols[protocol_file] = exc
     protocol = protocols[protocol_file]

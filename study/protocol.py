@@ -35,7 +35,7 @@ import re
 import tomllib
 import types
 import typing
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -176,6 +176,8 @@ class _Reader:
         self.presets: dict[type, dict[str, Any]] = {}
         #: what a preset of each type is called in messages
         self.preset_words: dict[type, str] = {}
+        #: map files replaced by copies (see parse_protocol)
+        self.map_copies: dict[str, Path] = {}
 
     def fail(self, key_path: str, message: str) -> typing.NoReturn:
         line = self.lines.of(key_path)
@@ -285,13 +287,19 @@ _TOP_KEYS = ("name", "description", "seed", "experiments", "problems", *_CONDITI
 
 
 def parse_protocol(text: str, *, source: str, base_dir: Path | None = None,
-                   default_name: str = "protocol") -> Protocol:
-    """Parse and validate protocol text; ``base_dir`` resolves relative map paths."""
+                   default_name: str = "protocol",
+                   map_copies: Mapping[str, Path] | None = None) -> Protocol:
+    """Parse and validate protocol text; ``base_dir`` resolves relative map paths.
+
+    ``map_copies`` maps a map file's path to a copy to use instead (a run folder keeps the
+    maps its sessions ran on, see :func:`study.sweep.stored_protocol`).
+    """
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProtocolError(f"{source}: not valid TOML: {exc}") from None
     reader = _Reader(source, text, base_dir)
+    reader.map_copies = dict(map_copies or {})
     for key in data:
         if key not in _TOP_KEYS:
             reader.fail(key, _unknown_key(key, _TOP_KEYS))
@@ -480,6 +488,8 @@ def _resolve_map(reader: _Reader, world: WorldConfig, key_path: str) -> WorldCon
     folder, else from the current directory (a run folder's protocol.toml must not depend on
     where it was run)."""
     spec = world.map
+    if spec in reader.map_copies:
+        spec = str(reader.map_copies[spec])
     path = Path(spec)
     if spec not in builtin_maps() and not path.is_absolute():
         if reader.base_dir is not None and (reader.base_dir / path).is_file():
@@ -500,8 +510,10 @@ def builtin_protocols() -> list[str]:
                   if p.name.endswith(".toml"))
 
 
-def load_protocol(spec: str | Path) -> Protocol:
-    """Load a protocol file, or a built-in protocol by name (``quickstart``)."""
+def load_protocol(spec: str | Path, *, map_copies: Mapping[str, Path] | None = None
+                  ) -> Protocol:
+    """Load a protocol file, or a built-in protocol by name (``quickstart``); ``map_copies``
+    as for :func:`parse_protocol`."""
     spec_str = str(spec)
     path = Path(spec_str)
     if not path.is_file() and spec_str in builtin_protocols():
@@ -518,7 +530,8 @@ def load_protocol(spec: str | Path) -> Protocol:
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         raise ProtocolError(f"{path}: cannot read the protocol file: {exc}") from None
-    return parse_protocol(text, source=str(path), base_dir=path.parent, default_name=path.stem)
+    return parse_protocol(text, source=str(path), base_dir=path.parent, default_name=path.stem,
+                          map_copies=map_copies)
 
 
 # ------------------------------------------------------------------------------------------

@@ -11,7 +11,8 @@ A run folder, named ``{protocol}__seed{seed}__{YYYYmmdd-HHMMSS}`` (or the one gi
 * ``problems.parquet``, ``events.parquet``, ``load.parquet``: all sessions in protocol order;
 * ``summary.md`` and ``summary.csv``: the summary table that ``study run`` prints;
 * ``run.json``: what ran, where, when, how long, with which package versions, whether it
-  finished, and the sessions that failed.
+  finished, the sessions that failed, and digests of the map files and replayed sessions used;
+* ``maps/``: a copy of each map file the sessions ran on (:func:`stored_protocol` reads them).
 
 The sessions go to an executor (:mod:`study.backends`: in-process, a process pool or a Dask
 cluster); each depends only on its own seeds, so the tables are byte-identical whatever ran
@@ -303,6 +304,37 @@ def _replayed_digests(protocol: Protocol) -> dict[str, str]:
     return digests
 
 
+def _map_copy(folder: Path, digest: str) -> Path:
+    """Where a run folder keeps the map file whose cells have ``digest``."""
+    return folder / "maps" / f"{digest[:16]}.txt"
+
+
+def _keep_map_copies(folder: Path, current: dict[str, str], started_with: dict[str, str]
+                     ) -> None:
+    """Copy each map file the run uses into the run folder, once: its analysis must not
+    depend on files outside it (moved, changed, or on another machine)."""
+    for spec, digest in current.items():
+        copy = _map_copy(folder, digest)
+        if started_with.get(spec, digest) != digest or copy.is_file():
+            continue  # (a map changed since the run started is not what it ran on)
+        copy.parent.mkdir(exist_ok=True)
+        temporary = copy.with_name(f".{copy.name}.tmp-{os.getpid()}")
+        temporary.write_bytes(Path(spec).read_bytes())
+        os.replace(temporary, copy)
+
+
+def stored_protocol(folder: Path) -> Protocol:
+    """A run folder's protocol.toml, its map files read from the copies the run kept (the
+    maps as the sessions had them; runs made before they were kept read the original files)."""
+    from study.protocol import load_protocol
+
+    record = _read_record(folder)
+    copies = {spec: _map_copy(folder, digest) for spec, digest in record.get("maps", {}).items()}
+    return load_protocol(folder / "protocol.toml",
+                         map_copies={spec: copy for spec, copy in copies.items()
+                                     if copy.is_file()})
+
+
 def _map_digests(protocol: Protocol) -> dict[str, str]:
     """A SHA-256 of the cells (and wrap) of each readable map file the conditions use; built-in
     maps go by the package version, and comments do not count."""
@@ -426,20 +458,21 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     record = _read_record(folder)
     # protocol.toml holds the paths of map files and replayed sessions, not what they hold:
     # that is compared here, before anything more runs into the folder (a finished sweep is
-    # left as it is). What the run started with is kept, also through a resume without them.
-    inputs = {}
-    for key, digests, what, mixed, thing in (
-            ("maps", _map_digests, "the cells of map file", "mix two maps", "map"),
-            ("replayed", _replayed_digests, "the taught steps of recorded session",
-             "replay two teachers", "session")):
-        current, started_with = digests(protocol), record.get(key, {})
+    # left as it is). What the run started with is kept, also through a resume without them,
+    # and each map file is copied into the folder's maps/ (its analysis reads the copy).
+    current = {"maps": _map_digests(protocol), "replayed": _replayed_digests(protocol)}
+    for key, what, mixed, thing in (
+            ("maps", "the cells of map file", "mix two maps", "map"),
+            ("replayed", "the taught steps of recorded session", "replay two teachers",
+             "session")):
+        started_with = record.get(key, {})
         changed = [spec for spec, digest in started_with.items()
-                   if spec in current and current[spec] != digest]
+                   if spec in current[key] and current[key][spec] != digest]
         if changed and todo:
             raise RunFolderError(f"{folder}: {what} {changed[0]} changed since this run "
                                  f"started (its sessions would {mixed}); run into a new "
                                  f"folder, or with the {thing} as it was")
-        inputs[key] = {**current, **started_with}
+    _keep_map_copies(folder, current["maps"], record.get("maps", {}))
     if damaged:
         names = ", ".join(job_name(protocol, job) for job in damaged[:5]) + (
             " ..." if len(damaged) > 5 else "")
@@ -454,7 +487,7 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
         "status": "running",
         "failures": [],
         "versions": _versions(),
-        **inputs,
+        **{key: {**digests, **record.get(key, {})} for key, digests in current.items()},
     })
     record.setdefault("started", _now())
     if skipped:

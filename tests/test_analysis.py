@@ -167,3 +167,27 @@ def test_a_target_names_the_cheapest_condition_that_reaches_it(timing_run):
     assert f"the cheapest is **{taught.iloc[0]['condition']}**" in result.report.read_text()
     never = analyze(folder, folder / "never", target_steps=0.5)
     assert "no teaching condition reached it" in never.report.read_text()
+
+
+def test_a_run_is_analysed_with_the_map_it_ran_on(tmp_path):
+    from importlib import resources
+
+    from analysis.runs import load_run
+    from study.protocol import WorldConfig
+
+    woods = tmp_path / "woods.txt"
+    original = (resources.files("study.world") / "maps" / "woods2.txt").read_text()
+    woods.write_text(original)
+    protocol = Protocol(name="mapped", seed=2, experiments=1, problems=30, conditions=(
+        Condition(name="none", world=WorldConfig(map=str(woods))),))
+    folder = tmp_path / "run"
+    run_protocol(protocol, run_dir=folder, progress=False)
+    copy, = (folder / "maps").iterdir()  # the run keeps the map it ran on
+    assert copy.read_text() == original
+    woods.write_text(original.replace("QQF", "OOF", 1))  # changed after the run
+    assert load_run(folder).protocol.conditions[0].world.map == str(copy)
+    # the map gone and the run folder moved: its analysis still has what it needs
+    woods.unlink()
+    moved = shutil.move(folder, tmp_path / "elsewhere")
+    assert load_run(moved).protocol.conditions[0].world.map == str(moved / "maps" / copy.name)
+    assert main(["analyze", str(moved)]) == 0
