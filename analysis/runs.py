@@ -19,9 +19,9 @@ import pyarrow.parquet as pq
 
 from study.errors import RunFolderError, StudyError
 from study.protocol import Protocol
-from study.sweep import stored_protocol
 from study.recording.table import JOURNAL_SUFFIX, read_events
 from study.results import PROBLEM_SCHEMA, t_quantile_975
+from study.sweep import stored_protocol
 
 #: Moving-average window of the literature's learning curves (exploit problems).
 WINDOW = 50

@@ -50,7 +50,7 @@ from tqdm import tqdm
 from study.backends import Backend, BackendSpec, open_backend
 from study.display import missing_display
 from study.errors import MapError, RunFolderError, StudyError, os_error_text
-from study.protocol import Protocol, dump_protocol
+from study.protocol import Protocol, dump_protocol, load_protocol
 from study.recording.table import in_order
 from study.results import (
     LOAD_SCHEMA,
@@ -326,8 +326,6 @@ def _keep_map_copies(folder: Path, current: dict[str, str], started_with: dict[s
 def stored_protocol(folder: Path) -> Protocol:
     """A run folder's protocol.toml, its map files read from the copies the run kept (the
     maps as the sessions had them; runs made before they were kept read the original files)."""
-    from study.protocol import load_protocol
-
     record = _read_record(folder)
     copies = {spec: _map_copy(folder, digest) for spec, digest in record.get("maps", {}).items()}
     return load_protocol(folder / "protocol.toml",

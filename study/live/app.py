@@ -517,7 +517,6 @@ class LiveSession:
     def _device(self, change: DeviceChange, *, pause: bool) -> None:
         """Record a device plugged in or out; with ``pause``, losing an open joystick pauses
         the session and plugging one in resumes it."""
-        s = self.scheduler
         if change.added:
             if change.known:
                 return  # announced again (SDL announces the devices present at start-up)
