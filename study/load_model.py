@@ -49,7 +49,12 @@ class TeacherState(enum.Enum):
     TEACHING = "teaching"  #: operating the robot
 
 
-_STATE_VALUES = {state: state.value for state in TeacherState}
+#: The states as module constants, which the scheduler names on every state change: in Python
+#: 3.11 reading a member off its enum class (``TeacherState.WATCHING``) goes through the slow
+#: attribute hook that ``EnumType.__getattr__`` installs, some thousand instructions each time.
+AWAY, WATCHING, WAITING, RESPONDING, TEACHING = TeacherState
+#: the cue of anytime teaching, named on every wrong move judged (as the states, above)
+_MOVE = Cue.MOVE
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -197,6 +202,7 @@ class ScheduledSession:
         self.totals = _Counts()  # over the session, for the running load metrics
         self.mode: str | None = None
         self.timing = teaching.timing
+        self._pre = self.timing is Timing.PRE  # (asked at every state change: see AWAY above)
         self.state: TeacherState | None = None
         self.present = self.timing is not Timing.NONE
         self.attending = True
@@ -323,14 +329,14 @@ class ScheduledSession:
 
     def _base_state(self) -> TeacherState:
         if not self.present:
-            return TeacherState.AWAY
-        if self.timing is Timing.PRE:
-            return self.busy or TeacherState.WATCHING
-        if not self.attending and self.busy in (None, TeacherState.WAITING):
-            return TeacherState.AWAY  # looking away, also while the robot resets
+            return AWAY
+        if self._pre:
+            return self.busy or WATCHING
+        if not self.attending and (self.busy is None or self.busy is WAITING):
+            return AWAY  # looking away, also while the robot resets
         if self.busy is not None:
             return self.busy
-        return TeacherState.WATCHING if self.attending else TeacherState.AWAY
+        return WATCHING if self.attending else AWAY
 
     def _set_state(self) -> None:
         """Record the teacher's state if it changed (it follows from presence, attention and
@@ -338,7 +344,9 @@ class ScheduledSession:
         state = self._base_state()
         if state is not self.state:
             self.state = state
-            value = _STATE_VALUES[state]  # (an enum's .value is a descriptor call)
+            # (``_value_`` is the member's plain attribute: ``.value`` is a descriptor call, and
+            # a table keyed by members would hash them with Enum's own Python __hash__)
+            value = state._value_
             if self.tally is not None:
                 self.tally.move_to(value, self.env.now)
             self.recorder.emit("teacher_state", state=value)
@@ -437,12 +445,12 @@ class ScheduledSession:
         An engaged teacher who is watching waits (blocked on the system) meanwhile; one who is
         reacting to a move goes on, and their intervention comes to nothing.
         """
-        if self.present and (self.timing is Timing.PRE or self.busy is None):
-            self._busy(TeacherState.WAITING)
+        if self.present and (self._pre or self.busy is None):
+            self._busy(WAITING)
         self._resetting = True
         yield from self._wait(self.clock.reset_s, takeover=False)
         self._resetting = False
-        if self.busy is TeacherState.WAITING and self.timing is not Timing.PRE:
+        if self.busy is WAITING and not self._pre:
             # (a pre-teaching teacher stays waiting until the trial's first step)
             self._busy(None)
 
@@ -560,7 +568,7 @@ class ScheduledSession:
         self.recorder.emit("taught", action=action, decision=self.learner.decide(),
                            cell=self.world.cell)
         self._counts.taught += 1
-        self._busy(TeacherState.TEACHING)
+        self._busy(TEACHING)
         # The robot moves at once (a person sees their input take effect within a frame) and
         # the step lasts step_s, the teacher operating all along.
         result = self._move(action, "teacher")
@@ -584,7 +592,7 @@ class ScheduledSession:
         self.learner.sense(self.world.observation)
         if not self.present:  # the teacher's time ran out mid-trial: the robot goes on alone
             return (yield from self._own_move())
-        self._busy(TeacherState.RESPONDING)
+        self._busy(RESPONDING)
         if self.live:
             instruction = yield from self._live_move(self.gone)
             if instruction is not None and not self.present:
@@ -685,7 +693,7 @@ class ScheduledSession:
             request.noticed = True
             request.reason = "slow"
             watching = self.attending
-            self._busy(TeacherState.RESPONDING)
+            self._busy(RESPONDING)
             yield self.env.timeout(self.teacher.reaction_time(cue, watching))
             if not self.present:
                 continue
@@ -752,7 +760,7 @@ class ScheduledSession:
                 return
             if self.busy is None and self.robot is not None and self.robot.is_alive and \
                     not self._resetting:
-                self._busy(TeacherState.RESPONDING)
+                self._busy(RESPONDING)
                 self.robot.interrupt(_Intervention(self._last_move_s, action))
             else:
                 self.recorder.emit("input", action=action, detail="unused")
@@ -818,11 +826,11 @@ class ScheduledSession:
             return
         if not self.teacher.judges_wrong(cell, action):
             return
-        if not self.teacher.notices(Cue.MOVE, self.env.now):
+        if not self.teacher.notices(_MOVE, self.env.now):
             return
-        self._busy(TeacherState.RESPONDING)
+        self._busy(RESPONDING)
         # The reaction time runs as one timeout whose callback steps in (no process needed).
-        reacted = self.env.timeout(self.teacher.reaction_time(Cue.MOVE, True),
+        reacted = self.env.timeout(self.teacher.reaction_time(_MOVE, True),
                                    value=_Intervention(self.env.now))
         reacted.callbacks.append(self._intervene)
 
@@ -832,7 +840,7 @@ class ScheduledSession:
         if self._resetting:
             # The problem of the wrong move is over: nothing is left to correct.
             self.recorder.emit("input", action=None, detail="void")
-            self._busy(TeacherState.WAITING)
+            self._busy(WAITING)
         elif self.engaged and self.robot is not None and self.robot.is_alive:
             self.robot.interrupt(reacted.value)
         else:

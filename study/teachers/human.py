@@ -106,6 +106,12 @@ class HumanFactors:
         return (1.0 - self.lapse_rate) * (1.0 - decrement)
 
 
+#: Members named on every cue, as module constants: in Python 3.11 reading a member off its enum
+#: class goes through the slow attribute hook of ``EnumType.__getattr__`` (see study.load_model).
+_FIXED, _LOGNORMAL = ReactionModel.FIXED, ReactionModel.LOGNORMAL
+_STEP, _AUDIBLE = Cue.STEP, Cue.AUDIBLE
+
+
 class SimulatedHumanTeacher(NoisyOracleTeacher):
     """An oracle with a person's reaction times, lapses, attention and move errors."""
 
@@ -120,21 +126,21 @@ class SimulatedHumanTeacher(NoisyOracleTeacher):
     def reaction_time(self, cue: Cue, watching: bool) -> float:
         """A drawn reaction time (plus the turn-back time for an audible cue heard from away)."""
         f = self.factors
-        if f.reaction is ReactionModel.FIXED:
+        if f.reaction is _FIXED:
             base = f.rt_median_s
-        elif f.reaction is ReactionModel.LOGNORMAL:
+        elif f.reaction is _LOGNORMAL:
             base = float(f.rt_median_s * math.exp(f.rt_log_sd * self.rng.standard_normal()))
         else:
             tail = float(self.rng.exponential(f.exg_tau_s)) if f.exg_tau_s > 0 else 0.0
             base = float(self.rng.normal(f.exg_mu_s, f.exg_sigma_s)) + tail
             base = max(base, 0.05)  # a normal draw far in the left tail is not a reaction
-        if cue is Cue.AUDIBLE and not watching:
+        if cue is _AUDIBLE and not watching:
             base += f.audible_extra_s
         return base
 
     def notices(self, cue: Cue, time_on_task: float) -> bool:
         """Noticed with the lapse- and vigilance-reduced probability (a driven trial always)."""
-        if cue is Cue.STEP:
+        if cue is _STEP:
             return True
         return bool(self.rng.random() < self.factors.notice_probability(time_on_task))
 
