@@ -107,9 +107,9 @@ class _Request:
     reason: str = "unnoticed"
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # (not frozen: a frozen __init__ sets each field by object.__setattr__)
 class _Intervention:
-    """An anytime intervention, carried by the interrupt."""
+    """An anytime intervention, carried by the interrupt (made for every wrong move seen)."""
 
     seen: float
     action: int | None = None
@@ -543,9 +543,11 @@ class ScheduledSession:
         """Execute ``action`` in the world and reinforce; return (terminated, truncated)."""
         learner = self.learner
         learner.act(action)
-        cell, observation = self.world.cell, self.world.observation
+        cell = self.world.cell
+        # (the observation is a property read, and only the step event needs it)
+        observation = self.world.observation if self.recorder.full else None
         _, reward, terminated, truncated = self.world.step(action)
-        if self.recorder.full:
+        if observation is not None:
             self.recorder.step_event(cell=cell, observation=observation, action=action, who=who,
                                      reward=reward, moved_to=self.world.cell,
                                      prediction=learner.prediction_array,
@@ -583,7 +585,8 @@ class ScheduledSession:
         self.learner.sense(self.world.observation, cover=True)
         action = self.learner.decide()
         yield from self._wait(self.clock.step_s, takeover=False)
-        self._last_move_s = self.env.now
+        if self.live:  # (as in _anytime_step)
+            self._last_move_s = self.env.now
         return self._move(action)
 
     # --- pre-teaching ---------------------------------------------------------------------
@@ -790,7 +793,8 @@ class ScheduledSession:
             self.pending = interrupt.cause  # the teacher takes this step over
         else:
             self.learner.cover()
-            self._last_move_s = self.env.now
+            if self.live:  # (the time of the last own move: only live interventions read it)
+                self._last_move_s = self.env.now
             terminated, truncated = self._move(action)
             if not (terminated or truncated):  # a move that ended its problem is not judged
                 self._watch_move(cell, action)

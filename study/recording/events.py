@@ -50,6 +50,7 @@ need); ``full`` keeps everything, every step included.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections.abc import Callable, Sequence
 from typing import Any, Literal, Protocol
@@ -103,7 +104,8 @@ EVENT_SCHEMA = pa.schema(
 )
 STAMP_FIELDS = ("session", "seq", "sim_time", "wall_time", "step", "problem", "kind")
 EVENT_FIELDS = tuple(name for name in EVENT_SCHEMA.names if name not in STAMP_FIELDS)
-_KNOWN = frozenset(EVENT_FIELDS)
+#: (interned, as keyword names are: emit() checks every event's fields against this set)
+_KNOWN = frozenset(sys.intern(name) for name in EVENT_FIELDS)
 #: Kinds that only a ``full`` recorder keeps.
 FULL_ONLY = frozenset({"step", "problem_end", "mode", "metric"})
 #: Kinds after which the recorder flushes (teaching events and problem ends).
@@ -233,7 +235,7 @@ class Recorder:
         """Record one event of ``kind`` with its fields."""
         if kind in self._dropped:
             return
-        if not fields.keys() <= _KNOWN:
+        if not _KNOWN.issuperset(fields):  # (cheaper than fields.keys() <= _KNOWN)
             unknown = sorted(set(fields) - _KNOWN)
             raise ValueError(f"event '{kind}' has unknown field(s) {unknown}; known: "
                              f"{', '.join(EVENT_FIELDS)}")
