@@ -49,12 +49,14 @@ class TeacherState(enum.Enum):
     TEACHING = "teaching"  #: operating the robot
 
 
-#: The states as module constants, which the scheduler names on every state change: in Python
-#: 3.11 reading a member off its enum class (``TeacherState.WATCHING``) goes through the slow
-#: attribute hook that ``EnumType.__getattr__`` installs, some thousand instructions each time.
+# Enum members the scheduler names on every state change, cue or problem, as module constants:
+# in Python 3.11 reading a member off its enum class (``TeacherState.WATCHING``) goes through the
+# slow attribute hook that ``EnumType.__getattr__`` installs, some thousand instructions each.
 AWAY, WATCHING, WAITING, RESPONDING, TEACHING = TeacherState
-#: the cue of anytime teaching, named on every wrong move judged (as the states, above)
-_MOVE = Cue.MOVE
+_MOVE = Cue.MOVE  #: the cue of anytime teaching
+_TAUGHT, _DESCENDED = Origin.TAUGHT, Origin.DESCENDED
+#: the (mode, phase) of an autonomous problem by its parity: explore first, then exploit
+_ALTERNATION = ((Mode.EXPLORE, "explore"), (Mode.EXPLOIT, "exploit"))
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -430,12 +432,13 @@ class ScheduledSession:
                     break
                 yield from self._problem(trial - trials, "teach", Mode.TEACH, self._trial_step)
             self._leave("trials")
+        # who acts each step of a problem with an engaged teacher (none: the learner alone)
+        taught_step = {Timing.PASSIVE: self._passive_step,
+                       Timing.ANYTIME: self._anytime_step}.get(self.timing)
         for problem in range(self.problems):
-            mode = Mode.EXPLORE if problem % 2 == 0 else Mode.EXPLOIT
-            if self.engaged and self.timing is Timing.PASSIVE:
-                yield from self._problem(problem, mode.name.lower(), mode, self._passive_step)
-            elif self.engaged and self.timing is Timing.ANYTIME:
-                yield from self._problem(problem, mode.name.lower(), mode, self._anytime_step)
+            mode, phase = _ALTERNATION[problem % 2]
+            if taught_step is not None and self.engaged:
+                yield from self._problem(problem, phase, mode, taught_step)
             else:
                 yield from self.alone(problem, mode)
 
@@ -483,9 +486,8 @@ class ScheduledSession:
         learner = self.learner
         macro, micro = learner.origin_counts()
         record.macro, record.micro = learner.macro_size, learner.micro_size
-        record.taught_macro, record.taught_micro = macro[Origin.TAUGHT], micro[Origin.TAUGHT]
-        record.descended_macro = macro[Origin.DESCENDED]
-        record.descended_micro = micro[Origin.DESCENDED]
+        record.taught_macro, record.taught_micro = macro[_TAUGHT], micro[_TAUGHT]
+        record.descended_macro, record.descended_micro = macro[_DESCENDED], micro[_DESCENDED]
         totals = self.totals
         totals.taught += record.taught
         totals.requests += record.requests
