@@ -44,6 +44,11 @@ class Mode(enum.IntEnum):
     TEACH = K.MODE_TEACH  #: teaching trials: the configured action choice, updates, no GA
 
 
+#: Mode.EVALUATE for cover() and teach(), which a teaching session calls on most steps: in
+#: Python 3.11 reading a member off its enum class goes through EnumType's slow __getattr__ hook.
+_EVALUATE = Mode.EVALUATE
+
+
 class Origin(enum.IntEnum):
     """Where a classifier came from (for the spread of taught rules)."""
 
@@ -210,7 +215,7 @@ class XCS:
             raise RuntimeError("cover() needs a step sensed with cover=False and not yet "
                                "taught or rewarded")
         self._coverable = False
-        if self._mode == Mode.EVALUATE or self._meta[K.REPRESENTED] >= self._theta_mna:
+        if self._mode == _EVALUATE or self._meta[K.REPRESENTED] >= self._theta_mna:
             return 0  # (what the kernel would find, without calling it: the hot path)
         return int(K.cover_sensed(self._pop_i, self._pop_f, self._meta, self._fm, self._par,
                                   self._rng))
@@ -227,7 +232,7 @@ class XCS:
         r_teach at once when :meth:`reward` is called. Call :meth:`act` with the same action.
         Returns whether a new taught rule was added.
         """
-        if self._mode == Mode.EVALUATE:
+        if self._mode == _EVALUATE:
             raise ValueError("teach() in an evaluation problem: evaluation never alters the "
                              "population; begin the problem in another mode")
         self._check_action(action)
