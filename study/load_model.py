@@ -351,7 +351,7 @@ class ScheduledSession:
             value = state._value_
             if self.tally is not None:
                 self.tally.move_to(value, self.env.now)
-            self.recorder.emit("teacher_state", state=value)
+            self.recorder.state_event(value)
 
     def _ready(self, on: bool) -> None:
         if self.tally is not None:

@@ -257,6 +257,20 @@ class Recorder:
             elif self.flush_interval_s != math.inf:  # (an infinite interval: flushed at the end)
                 self.flush()
 
+    def state_event(self, state: str) -> None:
+        """Record a ``teacher_state`` event, the row ``emit("teacher_state", state=state)`` makes.
+
+        The scheduler's most frequent event (every change of the teacher's state) with its one
+        field known, so without emit()'s keyword dict to check and widen. A kind that both
+        details keep and that asks for no flush.
+        """
+        row = {"state": state, "seq": self._seq, "sim_time": self.now(), "step": self.step,
+               "problem": self.problem, "kind": "teacher_state"}
+        if self.live:  # (stamped as emit() stamps: the batch fills in the rest)
+            row["wall_time"] = time.time()
+        self._rows.append(row)
+        self._seq += 1
+
     def trace(self, trace, *, start_s: float, step_s: float) -> None:
         """Record the steps of a compiled problem (:class:`study.ics.xcs.ProblemTrace`) at once
         (``full`` detail only), timed from ``start_s``; the learner chose every action.
