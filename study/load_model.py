@@ -51,8 +51,8 @@ class TeacherState(enum.Enum):
 
 # Enum members the scheduler names on every state change, cue or problem, as module constants:
 # in Python 3.11 reading a member off its enum class (``TeacherState.WATCHING``) goes through the
-# slow attribute hook that ``EnumType.__getattr__`` installs, some thousand instructions each.
-AWAY, WATCHING, WAITING, RESPONDING, TEACHING = TeacherState
+# slow attribute hook that ``EnumType.__getattr__`` installs (some 70 ns each, a constant 6 ns).
+_AWAY, _WATCHING, _WAITING, _RESPONDING, _TEACHING = TeacherState
 _MOVE = Cue.MOVE  #: the cue of anytime teaching
 _TAUGHT, _DESCENDED = Origin.TAUGHT, Origin.DESCENDED
 #: the (mode, phase) of an autonomous problem by its parity: explore first, then exploit
@@ -204,7 +204,7 @@ class ScheduledSession:
         self.totals = _Counts()  # over the session, for the running load metrics
         self.mode: str | None = None
         self.timing = teaching.timing
-        self._pre = self.timing is Timing.PRE  # (asked at every state change: see AWAY above)
+        self._pre = self.timing is Timing.PRE  # (asked at every state change: see _AWAY above)
         self.state: TeacherState | None = None
         self.present = self.timing is not Timing.NONE
         self.attending = True
@@ -331,14 +331,14 @@ class ScheduledSession:
 
     def _base_state(self) -> TeacherState:
         if not self.present:
-            return AWAY
+            return _AWAY
         if self._pre:
-            return self.busy or WATCHING
-        if not self.attending and (self.busy is None or self.busy is WAITING):
-            return AWAY  # looking away, also while the robot resets
+            return self.busy or _WATCHING
+        if not self.attending and (self.busy is None or self.busy is _WAITING):
+            return _AWAY  # looking away, also while the robot resets
         if self.busy is not None:
             return self.busy
-        return WATCHING if self.attending else AWAY
+        return _WATCHING if self.attending else _AWAY
 
     def _set_state(self) -> None:
         """Record the teacher's state if it changed (it follows from presence, attention and
@@ -449,11 +449,11 @@ class ScheduledSession:
         reacting to a move goes on, and their intervention comes to nothing.
         """
         if self.present and (self._pre or self.busy is None):
-            self._busy(WAITING)
+            self._busy(_WAITING)
         self._resetting = True
         yield from self._wait(self.clock.reset_s, takeover=False)
         self._resetting = False
-        if self.busy is WAITING and not self._pre:
+        if self.busy is _WAITING and not self._pre:
             # (a pre-teaching teacher stays waiting until the trial's first step)
             self._busy(None)
 
@@ -572,7 +572,7 @@ class ScheduledSession:
         self.recorder.emit("taught", action=action, decision=self.learner.decide(),
                            cell=self.world.cell)
         self._counts.taught += 1
-        self._busy(TEACHING)
+        self._busy(_TEACHING)
         # The robot moves at once (a person sees their input take effect within a frame) and
         # the step lasts step_s, the teacher operating all along.
         result = self._move(action, "teacher")
@@ -597,7 +597,7 @@ class ScheduledSession:
         self.learner.sense(self.world.observation)
         if not self.present:  # the teacher's time ran out mid-trial: the robot goes on alone
             return (yield from self._own_move())
-        self._busy(RESPONDING)
+        self._busy(_RESPONDING)
         if self.live:
             instruction = yield from self._live_move(self.gone)
             if instruction is not None and not self.present:
@@ -698,7 +698,7 @@ class ScheduledSession:
             request.noticed = True
             request.reason = "slow"
             watching = self.attending
-            self._busy(RESPONDING)
+            self._busy(_RESPONDING)
             yield self.env.timeout(self.teacher.reaction_time(cue, watching))
             if not self.present:
                 continue
@@ -765,7 +765,7 @@ class ScheduledSession:
                 return
             if self.busy is None and self.robot is not None and self.robot.is_alive and \
                     not self._resetting:
-                self._busy(RESPONDING)
+                self._busy(_RESPONDING)
                 self.robot.interrupt(_Intervention(self._last_move_s, action))
             else:
                 self.recorder.emit("input", action=action, detail="unused")
@@ -834,7 +834,7 @@ class ScheduledSession:
             return
         if not self.teacher.notices(_MOVE, self.env.now):
             return
-        self._busy(RESPONDING)
+        self._busy(_RESPONDING)
         # The reaction time runs as one timeout whose callback steps in (no process needed).
         reacted = self.env.timeout(self.teacher.reaction_time(_MOVE, True),
                                    value=_Intervention(self.env.now))
@@ -846,7 +846,7 @@ class ScheduledSession:
         if self._resetting:
             # The problem of the wrong move is over: nothing is left to correct.
             self.recorder.emit("input", action=None, detail="void")
-            self._busy(WAITING)
+            self._busy(_WAITING)
         elif self.engaged and self.robot is not None and self.robot.is_alive:
             self.robot.interrupt(reacted.value)
         else:
