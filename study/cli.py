@@ -15,7 +15,7 @@ import select
 import sys
 from pathlib import Path
 
-from study.errors import ConfigError, StudyError, os_error_text
+from study.errors import ConfigError, StudyError, os_error_text, traceback_wanted
 
 DEFAULT_PROTOCOL = "quickstart"
 
@@ -390,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
         # A file that cannot be written or read (a missing folder, a folder where a file was
         # meant, no space, no permission): the system's words, with the path, in one line.
         # A bug that raises one looks the same: STUDY_TRACEBACK=1 shows where it came from.
-        if os.environ.get("STUDY_TRACEBACK", "") not in ("", "0"):
+        if traceback_wanted():
             raise
         print(f"study: error: {os_error_text(exc)}", file=sys.stderr)
         return 2

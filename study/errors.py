@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import os
 from collections.abc import Iterable, Mapping
 
 
@@ -30,6 +31,12 @@ class ConfigError(StudyError):
 
 class RunFolderError(StudyError):
     """A run folder that is missing, incomplete or not a run folder."""
+
+
+def traceback_wanted() -> bool:
+    """Whether ``STUDY_TRACEBACK`` asks for the traceback of an operating-system error instead
+    of its one-line message (a bug that raises one looks like a missing file otherwise)."""
+    return os.environ.get("STUDY_TRACEBACK", "") not in ("", "0")
 
 
 def os_error_text(exc: OSError) -> str:

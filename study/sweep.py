@@ -49,7 +49,8 @@ from tqdm import tqdm
 
 from study.backends import Backend, BackendSpec, open_backend
 from study.display import missing_display
-from study.errors import MapError, RunFolderError, StudyError, os_error_text
+from study.errors import (MapError, ProtocolError, RunFolderError, StudyError,
+                          os_error_text, traceback_wanted)
 from study.protocol import Protocol, dump_protocol, load_protocol
 from study.recording.table import in_order
 from study.results import (
@@ -325,12 +326,28 @@ def _keep_map_copies(folder: Path, current: dict[str, str], started_with: dict[s
 
 def stored_protocol(folder: Path) -> Protocol:
     """A run folder's protocol.toml, its map files read from the copies the run kept (the
-    maps as the sessions had them; runs made before they were kept read the original files)."""
-    record = _read_record(folder)
-    copies = {spec: _map_copy(folder, digest) for spec, digest in record.get("maps", {}).items()}
-    return load_protocol(folder / "protocol.toml",
-                         map_copies={spec: copy for spec, copy in copies.items()
-                                     if copy.is_file()})
+    maps as the sessions had them). A run made before copies were kept reads the original
+    files, and is refused when one no longer has the cells the run started with."""
+    copies = {}
+    for spec, digest in _read_record(folder).get("maps", {}).items():
+        copy = _map_copy(folder, digest)
+        if copy.is_file():
+            copies[spec] = copy
+        elif (now := _cells_digest(spec)) is not None and now != digest:
+            raise ProtocolError(f"{folder / 'protocol.toml'}: map file {spec}: expected the "
+                                f"cells this run started with (run.json), found others and no "
+                                f"copy in {folder / 'maps'}; put the map back as it was")
+    return load_protocol(folder / "protocol.toml", map_copies=copies)
+
+
+def _cells_digest(spec: str) -> str | None:
+    """A SHA-256 of a map file's cells and wrap (comments do not count); None when it does not
+    load."""
+    try:
+        grid = load_map(spec)
+    except MapError:
+        return None
+    return hashlib.sha256(repr((grid.rows, grid.wrap)).encode()).hexdigest()
 
 
 def _map_digests(protocol: Protocol) -> dict[str, str]:
@@ -340,11 +357,9 @@ def _map_digests(protocol: Protocol) -> dict[str, str]:
     for spec in {condition.world.map for condition in protocol.conditions}:
         if spec in builtin_maps():
             continue
-        try:
-            grid = load_map(spec)
-        except MapError:  # (gone or broken: the sessions that need it fail and say why)
-            continue
-        digests[spec] = hashlib.sha256(repr((grid.rows, grid.wrap)).encode()).hexdigest()
+        # (gone or broken: left out, the sessions that need it fail and say why)
+        if (digest := _cells_digest(spec)) is not None:
+            digests[spec] = digest
     return digests
 
 
@@ -460,14 +475,14 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     # and each map file is copied into the folder's maps/ (its analysis reads the copy).
     current = {"maps": _map_digests(protocol), "replayed": _replayed_digests(protocol)}
     for key, what, mixed, thing in (
-            ("maps", "the cells of map file", "mix two maps", "map"),
-            ("replayed", "the taught steps of recorded session", "replay two teachers",
-             "session")):
+            ("maps", "the cells of map file {}", "mix two maps", "map"),
+            ("replayed", "what recorded session {} replays (its taught steps, reaction times "
+                         "or share of requests answered)", "replay two teachers", "session")):
         started_with = record.get(key, {})
         changed = [spec for spec, digest in started_with.items()
                    if spec in current[key] and current[key][spec] != digest]
         if changed and todo:
-            raise RunFolderError(f"{folder}: {what} {changed[0]} changed since this run "
+            raise RunFolderError(f"{folder}: {what.format(changed[0])} changed since this run "
                                  f"started (its sessions would {mixed}); run into a new "
                                  f"folder, or with the {thing} as it was")
     _keep_map_copies(folder, current["maps"], record.get("maps", {}))
@@ -525,6 +540,8 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
             record.update(status="interrupted", updated=_now())
             with contextlib.suppress(OSError):
                 _write_record(folder, record)
+            if traceback_wanted():
+                raise
             raise RunFolderError(
                 f"{os_error_text(exc)}; the {record['sessions_done']} finished session(s) are "
                 f"kept in {folder}; to finish: study run {folder / 'protocol.toml'} --run-dir "
@@ -572,12 +589,11 @@ def _check_batch(protocol: Protocol) -> None:
             try:
                 ReplayTeacher.read_session(Path(teaching.teacher.session))
             except StudyError as exc:
-                # a named teacher's session is set in its [teachers.NAME] table (or in the
-                # teacher file that table names), not in the condition: say which teacher
+                # a named teacher's session may be set in its [teachers.NAME] table (or in the
+                # teacher file that table names) rather than in the condition: say which
                 label = teaching.teacher.label
-                key = f"teaching.teacher ('{label}').session" if label else \
-                    "teaching.teacher.session"
-                raise StudyError(f"{where}: {key}: {exc}") from None
+                named = f" (teacher '{label}')" if label else ""
+                raise StudyError(f"{where}: teaching.teacher.session{named}: {exc}") from None
 
 
 def _write_session(folder: Path, protocol: Protocol, job: Job, tables: dict) -> None:

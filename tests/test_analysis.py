@@ -173,6 +173,7 @@ def test_a_run_is_analysed_with_the_map_it_ran_on(tmp_path):
     from importlib import resources
 
     from analysis.runs import load_run
+    from study.errors import RunFolderError
     from study.protocol import WorldConfig
 
     woods = tmp_path / "woods.txt"
@@ -191,3 +192,12 @@ def test_a_run_is_analysed_with_the_map_it_ran_on(tmp_path):
     moved = shutil.move(folder, tmp_path / "elsewhere")
     assert load_run(moved).protocol.conditions[0].world.map == str(moved / "maps" / copy.name)
     assert main(["analyze", str(moved)]) == 0
+    # a folder without the copy (made before they were kept) reads the map file itself, and
+    # refuses one whose cells are no longer those the run started with
+    shutil.rmtree(moved / "maps")
+    woods.write_text(original)
+    assert load_run(moved).protocol.conditions[0].world.map == str(woods)
+    woods.write_text(original.replace("QQF", "OOF", 1))
+    with pytest.raises(RunFolderError, match=f"map file {woods}: expected the cells this run "
+                                             f"started with \\(run.json\\), found others"):
+        load_run(moved)

@@ -423,8 +423,9 @@ def test_a_replayed_session_is_found_from_the_protocol_and_checked_before_a_run(
     capsys.readouterr()
     assert main(["run", str(protocol), *out]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"study: error: {protocol}: conditions[0] ('again'): teaching.teacher "
-                          f"('mine').session: ") and "found nothing there" in err, err
+    assert err.startswith(f"study: error: {protocol}: conditions[0] ('again'): "
+                          f"teaching.teacher.session (teacher 'mine'): ") and \
+        "found nothing there" in err, err
     # the finished run still analyses after the replayed session has gone
     (tmp_path / "study" / "person__000.events.arrows").unlink()
     assert main(["analyze", str(run)]) == 0

@@ -209,7 +209,8 @@ def test_a_resume_runs_again_a_session_whose_table_was_damaged(tmp_path, capsys)
         sweep_status(folder)
 
 
-def test_a_session_that_cannot_be_written_stops_the_sweep_with_how_to_finish(tmp_path):
+def test_a_session_that_cannot_be_written_stops_the_sweep_with_how_to_finish(tmp_path,
+                                                                              monkeypatch):
     folder = tmp_path / "run"
     run_protocol(small_protocol(), run_dir=folder, progress=False)
     for path in (folder / "sessions").glob("b__001.*"):
@@ -222,6 +223,11 @@ def test_a_session_that_cannot_be_written_stops_the_sweep_with_how_to_finish(tmp
     assert f"to finish: study run {folder / 'protocol.toml'} --run-dir {folder}" in message
     assert json.loads((folder / "run.json").read_text())["status"] == "interrupted"
     assert (folder / "sessions" / "a__000.parquet").is_file()
+    # STUDY_TRACEBACK=1: the error itself, with its traceback, the record written all the same
+    monkeypatch.setenv("STUDY_TRACEBACK", "1")
+    with pytest.raises(IsADirectoryError):
+        run_protocol(small_protocol(), run_dir=folder, progress=False)
+    assert json.loads((folder / "run.json").read_text())["status"] == "interrupted"
 
 
 def test_a_resume_refuses_a_map_file_that_changed(tmp_path):
@@ -272,9 +278,10 @@ def test_a_resume_refuses_a_replayed_session_that_changed(tmp_path):
     assert str(session) in json.loads((folder / "run.json").read_text())["replayed"]
     (folder / "sessions" / "again__001.parquet").unlink()
     record_a_teacher(seed=2)  # another person's session, same path
-    with pytest.raises(RunFolderError, match=f"the taught steps of recorded session {session} "
-                                             f"changed since this run started \\(its sessions "
-                                             f"would replay two teachers\\)"):
+    with pytest.raises(RunFolderError, match=f"what recorded session {session} replays \\(its "
+                                             f"taught steps, reaction times or share of requests "
+                                             f"answered\\) changed since this run started "
+                                             f"\\(its sessions would replay two teachers\\)"):
         run_protocol(protocol, run_dir=folder, progress=False)
     assert not (folder / "sessions" / "again__001.parquet").exists()  # nothing ran
     record_a_teacher(seed=1)  # the same taught steps again: the resume goes on
