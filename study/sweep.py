@@ -474,14 +474,18 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     # left as it is). What the run started with is kept, also through a resume without them,
     # and each map file is copied into the folder's maps/ (its analysis reads the copy).
     current = {"maps": _map_digests(protocol), "replayed": _replayed_digests(protocol)}
+    waiting = [protocol.conditions[index] for index in {job.condition for job in todo}]
+    still_used = {"maps": {condition.world.map for condition in waiting},
+                  "replayed": {condition.teaching.teacher.session for condition in waiting}}
     for key, what, mixed, thing in (
             ("maps", "the cells of map file {}", "mix two maps", "map"),
             ("replayed", "what recorded session {} replays (its taught steps, reaction times "
                          "or share of requests answered)", "replay two teachers", "session")):
         started_with = record.get(key, {})
-        changed = [spec for spec, digest in started_with.items()
-                   if spec in current[key] and current[key][spec] != digest]
-        if changed and todo:
+        # (a file only the finished sessions used may have changed: nothing more reads it)
+        changed = [spec for spec, digest in started_with.items() if spec in still_used[key]
+                   and current[key].get(spec, digest) != digest]
+        if changed:
             raise RunFolderError(f"{folder}: {what.format(changed[0])} changed since this run "
                                  f"started (its sessions would {mixed}); run into a new "
                                  f"folder, or with the {thing} as it was")

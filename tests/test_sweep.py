@@ -258,6 +258,22 @@ def test_a_resume_refuses_a_map_file_that_changed(tmp_path):
     assert run_protocol(protocol, run_dir=folder, progress=False).skipped == 1
 
 
+def test_a_changed_map_that_no_session_left_to_run_uses_is_no_reason_to_refuse(tmp_path):
+    woods = tmp_path / "woods.txt"
+    original = (resources.files("study.world") / "maps" / "woods2.txt").read_text()
+    woods.write_text(original)
+    protocol = small_protocol(experiments=2, problems=5, conditions=(
+        Condition(name="on-file", world=WorldConfig(map=str(woods))), Condition(name="built-in")))
+    folder = tmp_path / "run"
+    run_protocol(protocol, run_dir=folder, progress=False)
+    woods.write_text(original.replace("QQF", "OOF", 1))
+    (folder / "sessions" / "built-in__001.parquet").unlink()
+    assert run_protocol(protocol, run_dir=folder, progress=False).skipped == 3
+    (folder / "sessions" / "on-file__001.parquet").unlink()
+    with pytest.raises(RunFolderError, match="the cells of map file"):
+        run_protocol(protocol, run_dir=folder, progress=False)
+
+
 def test_a_resume_refuses_a_replayed_session_that_changed(tmp_path):
     from study.session import RecordingPlan, build_session
     from study.teaching import TeacherConfig, TeacherKind, TeachingConfig, Timing
