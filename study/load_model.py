@@ -545,11 +545,11 @@ class ScheduledSession:
         """Execute ``action`` in the world and reinforce; return (terminated, truncated)."""
         learner = self.learner
         learner.act(action)
-        cell = self.world.cell
+        cell, full = self.world.cell, self.recorder.full
         # (the observation is a property read, and only the step event needs it)
-        observation = self.world.observation if self.recorder.full else None
+        observation = self.world.observation if full else None
         _, reward, terminated, truncated = self.world.step(action)
-        if observation is not None:
+        if full:
             self.recorder.step_event(cell=cell, observation=observation, action=action, who=who,
                                      reward=reward, moved_to=self.world.cell,
                                      prediction=learner.prediction_array,

@@ -174,7 +174,6 @@ def readable(folder: Path, name: str) -> bool:
     return True
 
 
-
 def recording_plan(protocol: Protocol, job: Job, folder: Path,
                    viewer: str | None = None) -> RecordingPlan:
     """What a session of the sweep records (``[recording]``), and where its files go."""
@@ -287,22 +286,11 @@ def _short(text: str, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
-def _replayed_digests(protocol: Protocol) -> dict[str, str]:
+def _replayed_digests(replayed: dict[str, tuple]) -> dict[str, str]:
     """A SHA-256 of what each replay teacher replays (its recorded session's taught steps,
-    reaction times and share of requests answered), by the session's path."""
-    from study.teachers.replay import ReplayTeacher
-    from study.teaching import TeacherKind, Timing
-
-    digests = {}
-    for spec in {condition.teaching.teacher.session for condition in protocol.conditions
-                 if condition.teaching.timing is not Timing.NONE
-                 and condition.teaching.teacher.kind is TeacherKind.REPLAY}:
-        try:
-            replayed = ReplayTeacher.read_session(Path(spec))
-        except StudyError:  # (gone: refused before a run, see _check_batch)
-            continue
-        digests[spec] = hashlib.sha256(repr(replayed).encode()).hexdigest()
-    return digests
+    reaction times and share of requests answered, as _check_batch read them), by path."""
+    return {spec: hashlib.sha256(repr(what).encode()).hexdigest()
+            for spec, what in replayed.items()}
 
 
 def _map_copy(folder: Path, digest: str) -> Path:
@@ -319,9 +307,7 @@ def _keep_map_copies(folder: Path, current: dict[str, str], started_with: dict[s
         if started_with.get(spec, digest) != digest or copy.is_file():
             continue  # (a map changed since the run started is not what it ran on)
         copy.parent.mkdir(exist_ok=True)
-        temporary = copy.with_name(f".{copy.name}.tmp-{os.getpid()}")
-        temporary.write_bytes(Path(spec).read_bytes())
-        os.replace(temporary, copy)
+        _write_bytes_atomic(copy, Path(spec).read_bytes())
 
 
 def stored_protocol(folder: Path) -> Protocol:
@@ -451,7 +437,7 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     :class:`SweepInterrupted` on Ctrl-C.
     """
     spec = BackendSpec.resolve(workers, cluster)
-    _check_batch(protocol)
+    replayed = _check_batch(protocol)
     if viewer is not None and not spec.in_process:
         raise StudyError("--viewer streams sessions to one viewer: it needs --workers 1 and "
                          "no --cluster")
@@ -473,7 +459,7 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     # that is compared here, before anything more runs into the folder (a finished sweep is
     # left as it is). What the run started with is kept, also through a resume without them,
     # and each map file is copied into the folder's maps/ (its analysis reads the copy).
-    current = {"maps": _map_digests(protocol), "replayed": _replayed_digests(protocol)}
+    current = {"maps": _map_digests(protocol), "replayed": _replayed_digests(replayed)}
     waiting = [protocol.conditions[index] for index in {job.condition for job in todo}]
     still_used = {"maps": {condition.world.map for condition in waiting},
                   "replayed": {condition.teaching.teacher.session for condition in waiting}}
@@ -573,13 +559,15 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     return RunResult(folder=folder, summary=summary, seconds=seconds, skipped=skipped)
 
 
-def _check_batch(protocol: Protocol) -> None:
+def _check_batch(protocol: Protocol) -> dict[str, tuple]:
     """Refuse, before anything runs, conditions that need a person (``study live``) or replay
     a recorded session that is not there (checked here, not when a protocol loads: a finished
-    run's protocol must still load for its analysis after the session has moved)."""
+    run's protocol must still load for its analysis after the session has moved); return what
+    each replayed session holds, by its path."""
     from study.teachers.replay import ReplayTeacher
     from study.teaching import TeacherKind, Timing
 
+    replayed = {}
     for index, condition in enumerate(protocol.conditions):
         teaching = condition.teaching
         where = f"{protocol.source or protocol.name}: conditions[{index}] ('{condition.name}')"
@@ -591,22 +579,29 @@ def _check_batch(protocol: Protocol) -> None:
                 f"this protocol with 'study live', not 'study run'")
         if teaching.teacher.kind is TeacherKind.REPLAY:
             try:
-                ReplayTeacher.read_session(Path(teaching.teacher.session))
+                replayed[teaching.teacher.session] = ReplayTeacher.read_session(
+                    Path(teaching.teacher.session))
             except StudyError as exc:
                 # a named teacher's session may be set in its [teachers.NAME] table (or in the
                 # teacher file that table names) rather than in the condition: say which
                 label = teaching.teacher.label
                 named = f" (teacher '{label}')" if label else ""
                 raise StudyError(f"{where}: teaching.teacher.session{named}: {exc}") from None
+    return replayed
+
+
+def _write_bytes_atomic(target: Path, content: bytes) -> None:
+    """Write a file so that it is either complete or absent (as results.write_atomic writes a
+    table; the hidden temporary is what _clean_temporaries removes after a kill)."""
+    temporary = target.with_name(f".{target.name}.tmp-{os.getpid()}")
+    temporary.write_bytes(content)
+    os.replace(temporary, target)
 
 
 def _write_session(folder: Path, protocol: Protocol, job: Job, tables: dict) -> None:
     """Land one finished session in the run folder; the problems file last."""
     for name, content in tables.get("files", {}).items():
-        target = folder / "sessions" / name
-        temporary = target.with_name(f".{name}.tmp-{os.getpid()}")
-        temporary.write_bytes(content)
-        os.replace(temporary, target)
+        _write_bytes_atomic(folder / "sessions" / name, content)
     for table in TABLES:
         write_atomic(tables[table], session_path(folder, protocol, job, table))
     journal = session_path(folder, protocol, job, "events").with_suffix(".arrows")
@@ -647,10 +642,10 @@ def _as_dict(failure: SessionFailure) -> dict:
 
 def _clean_temporaries(folder: Path) -> None:
     """Remove the half-written files of a run that was killed mid-write."""
-    for temporary in (folder / "sessions").glob(".*.tmp-*"):
-        temporary.unlink(missing_ok=True)
-    for temporary in folder.glob(".*.tmp*"):
-        temporary.unlink(missing_ok=True)
+    for where, pattern in ((folder / "sessions", ".*.tmp-*"), (folder / "maps", ".*.tmp-*"),
+                           (folder, ".*.tmp*")):
+        for temporary in where.glob(pattern):
+            temporary.unlink(missing_ok=True)
 
 
 def _now() -> str:
