@@ -475,12 +475,18 @@ def _resolve_session(reader: _Reader, spec: str) -> str:
     protocol's folder, else from the current directory; stored absolute once found, so that a
     run folder's protocol.toml does not depend on where it was run. (Whether it holds taught
     steps is checked before a run, not here: a finished run's protocol loads without it.)"""
+    return _located(reader, spec, Path.exists)
+
+
+def _located(reader: _Reader, spec: str, found: typing.Callable[[Path], bool]) -> str:
+    """A relative path as ``found`` finds it from the protocol's folder, else from the current
+    directory, made absolute; the spec as given when neither has it (or it is absolute)."""
     path = Path(spec)
     if path.is_absolute():
         return spec
-    if reader.base_dir is not None and (reader.base_dir / path).exists():
+    if reader.base_dir is not None and found(reader.base_dir / path):
         return str((reader.base_dir / path).resolve())
-    return str(path.resolve()) if path.exists() else spec
+    return str(path.resolve()) if found(path) else spec
 
 
 def _resolve_map(reader: _Reader, world: WorldConfig, key_path: str) -> WorldConfig:
@@ -490,12 +496,8 @@ def _resolve_map(reader: _Reader, world: WorldConfig, key_path: str) -> WorldCon
     spec = world.map
     if spec in reader.map_copies:
         spec = str(reader.map_copies[spec])
-    path = Path(spec)
-    if spec not in builtin_maps() and not path.is_absolute():
-        if reader.base_dir is not None and (reader.base_dir / path).is_file():
-            spec = str((reader.base_dir / path).resolve())
-        elif path.is_file():
-            spec = str(path.resolve())
+    if spec not in builtin_maps():
+        spec = _located(reader, spec, Path.is_file)
     try:
         load_map(spec)
     except MapError as exc:
