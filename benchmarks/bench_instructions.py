@@ -17,6 +17,7 @@ Usage: python benchmarks/bench_instructions.py [--problems 2000] [--only SESSION
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import re
 import shutil
@@ -39,6 +40,9 @@ def _count(session: str, problems: int, seed: int) -> None:
            "quiet": lambda problems, seed: bench.scheduled(problems, seed, judging=False)}[session]
     run(20, seed)
     run(200, seed)
+    # The imports leave a full collection due (see bench_scheduler.py): collected here, so that
+    # it falls outside the count instead of in whichever session allocates first.
+    gc.collect()
     control = ["callgrind_control", "--instr"]
     subprocess.run([*control, "on", str(os.getpid())], check=True, capture_output=True)
     result = run(problems, seed)

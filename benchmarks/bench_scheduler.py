@@ -25,6 +25,7 @@ Usage: python benchmarks/bench_scheduler.py [--problems 2000] [--repeats 5]
 from __future__ import annotations
 
 import argparse
+import gc
 import time
 
 import numpy as np
@@ -124,6 +125,12 @@ def main() -> None:
     taught_inline(20, args.seed)
     scheduled(20, args.seed)
     scheduled(20, args.seed, judging=False)
+    # The imports (numba, pandas, the compile cache) leave some 150,000 objects that no full
+    # garbage collection has seen yet, so the first session to allocate enough sets one off:
+    # about 50 ms, a quarter of a scheduled session, once per process. It is collected here, as
+    # the compile cache is loaded above: a cost of starting a process, not of a session's
+    # steps (the collections that the sessions' own allocations set off stay in the timing).
+    gc.collect()
     # The four are measured in turn, round after round, so that a slower spell of a shared
     # machine lowers all of them alike instead of one: the ratios are those of each round.
     rounds = []
@@ -139,7 +146,8 @@ def main() -> None:
 
     def ratios(rates: np.ndarray, reference: np.ndarray) -> str:
         ratio = rates / reference
-        return f"median {np.median(ratio):.2f}, range {ratio.min():.2f}-{ratio.max():.2f}"
+        # (three decimals: the target is a third, and 0.33 printed may be below it)
+        return f"median {np.median(ratio):.3f}, range {ratio.min():.3f}-{ratio.max():.3f}"
 
     print(f"Woods2, N = 800, {args.problems} problems, {args.repeats} rounds (best):")
     print(f"  bare step API loop                                   {bare_rate.max():10,.0f} "
@@ -151,7 +159,7 @@ def main() -> None:
     print(f"  scheduled, a teacher who never steps in              {quiet_rate.max():10,.0f} "
           "steps/s")
     print(f"  scheduled (simulated human) / bare, per round: {ratios(judged_rate, bare_rate)}"
-          f"   (target: >= 0.33)")
+          f"   (target: >= 1/3)")
     print(f"  scheduled (simulated human) / taught inline, per round: "
           f"{ratios(judged_rate, inline_rate)}")
     print(f"  without interventions / bare: {ratios(quiet_rate, bare_rate)}")
