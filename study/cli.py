@@ -97,14 +97,20 @@ def _parser() -> argparse.ArgumentParser:
                         help="only check the recording and say how far it goes")
 
     export = commands.add_parser("export", help="write a session's event table as CSV or "
-                                                "Parquet")
+                                                "Parquet",
+                                 description="Write a session's event table as CSV or Parquet, "
+                                             "beside the session or to --out; never over a "
+                                             "recorded file.")
     export.add_argument("session", type=Path, nargs="+", metavar="SESSION",
                         help="an event table or journal, a session folder, or a run folder (of "
                              "several run folders, the newest)")
     export.add_argument("--session", dest="name", default=None,
                         help="which session of a run folder (default: its first recorded one)")
-    export.add_argument("--format", choices=["csv", "parquet"], default="csv")
-    export.add_argument("--out", type=Path, default=None, help="the file to write")
+    export.add_argument("--format", choices=["csv", "parquet"], default=None,
+                        help="default: as the --out file's name ends (.parquet), else csv")
+    export.add_argument("--out", type=Path, default=None,
+                        help="the file to write, named .csv or .parquet (default: beside the "
+                             "session, NAME.events.csv or NAME.export.parquet)")
 
     live = commands.add_parser("live", help="a participant teaches the robot with a joystick",
                                description="Run the protocol's conditions with a person at a "

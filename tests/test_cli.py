@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from study.cli import main
@@ -249,6 +251,32 @@ def test_export_writes_over_nothing_in_a_run_folder(tmp_path, capsys):
         assert main(["export", str(folder), "--session", "none__000", "--out",
                      str(folder / "none.csv")]) == 0
         assert main(["export", str(folder), "--session", "none__000"]) == 0
+    # nor another run folder's files (a glob that took the newest run, --out the older one's)
+    other = tmp_path / "other-run"
+    shutil.copytree(folder, other)
+    for taken in (other / "problems.parquet", other / "sessions" / "none__000.parquet",
+                  other / "sessions" / "none__000.events.parquet", other / "summary.csv"):
+        before = taken.read_bytes()
+        fmt = taken.suffix.removeprefix(".")
+        code = main(["export", str(folder), "--session", "none__000", "--format", fmt, "--out",
+                     str(taken)])
+        assert code == 2 and "that file holds what was recorded" in capsys.readouterr().err
+        assert taken.read_bytes() == before
+    # an --out named for another format than the one written: refused, nothing written
+    victim = tmp_path / "mine.toml"
+    victim.write_text("name = 'mine'\n")
+    for out, fmt in ((victim, "csv"), (tmp_path / "x.parquet", "csv"), (tmp_path / "x.csv",
+                                                                         "parquet")):
+        code = main(["export", str(folder), "--session", "none__000", "--format", fmt, "--out",
+                     str(out)])
+        err = capsys.readouterr().err
+        assert code == 2 and f"expected a name ending .{fmt} for --format {fmt}, found " \
+            f"'{out.name}'" in err, err
+    assert victim.read_text() == "name = 'mine'\n" and not (tmp_path / "x.parquet").exists()
+    # without --format, the format follows the --out name
+    assert main(["export", str(folder), "--session", "none__000", "--out",
+                 str(tmp_path / "x.parquet")]) == 0
+    assert len(pd.read_parquet(tmp_path / "x.parquet")) > 0
     (folder / "analysis").mkdir(exist_ok=True)
     (folder / "analysis" / "mine.parquet").write_bytes(b"not recorded")
     assert main(["export", str(folder), "--session", "none__000", "--format", "parquet",

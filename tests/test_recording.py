@@ -341,3 +341,13 @@ def test_a_cut_recording_is_read_from_a_copy_that_is_no_session(recorded, tmp_pa
         assert "other recorded sessions" not in out
     assert locate(copy).others == ()
     assert (copy / ".anytime__000.cut.rrd").is_file()
+    # cut before any of its data was complete: one line, exit 2, and no copy left beside it
+    lone = tmp_path / "alone" / "t1000.rrd"
+    lone.parent.mkdir()
+    lone.write_bytes(rrd.read_bytes()[:1000])
+    for command in (["replay", str(lone), "--check"], ["export", str(lone)]):
+        assert main(command) == 2
+        err = capsys.readouterr().err
+        assert f"{lone}: a Rerun recording cut short before any of the session's data was " \
+            "complete: nothing to read" in err and "Traceback" not in err, err
+    assert sorted(path.name for path in lone.parent.iterdir()) == ["t1000.rrd"]

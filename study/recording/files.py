@@ -141,9 +141,16 @@ def read_rrd(path: Path) -> RrdSummary:
                         kind = entity.removeprefix("/events/")
                         counts[kind] = counts.get(kind, 0) + chunk.num_rows
             return RrdSummary(path, readable, counts, truncated)
+        except ValueError as exc:  # Rerun's reader found no recording in what was read
+            _remove_cut_copy(path, readable)
+            if truncated:
+                raise RunFolderError(f"{path}: a Rerun recording cut short before any of the "
+                                     f"session's data was complete: nothing to read") from None
+            raise RunFolderError(f"{path}: not a readable Rerun recording ({exc})") from None
         except RuntimeError as exc:
             found = re.search(r"start (\d+), length \d+\) exceeds file size", str(exc))
             if not found:
+                _remove_cut_copy(path, readable)
                 raise RunFolderError(f"{path}: not a readable Rerun recording ({exc})") from None
             cut = int(found.group(1)) - _MESSAGE_HEADER
             data = path.read_bytes()[:cut]
@@ -151,7 +158,14 @@ def read_rrd(path: Path) -> RrdSummary:
             readable = path.with_name(f".{path.stem}.cut.rrd")
             readable.write_bytes(data)
             truncated = True
+    _remove_cut_copy(path, readable)
     raise RunFolderError(f"{path}: a damaged Rerun recording that could not be read back")
+
+
+def _remove_cut_copy(path: Path, readable: Path) -> None:
+    """Remove the cut copy of ``path`` that :func:`read_rrd` made, when nothing came of it."""
+    if readable != path:
+        readable.unlink(missing_ok=True)
 
 
 def session_status(files: SessionFiles) -> str:
@@ -255,31 +269,43 @@ _RUN_FILES = ("protocol.toml", "run.json", "problems.parquet", "events.parquet",
 
 
 def _overwrites_a_record(files: SessionFiles, target: Path) -> bool:
-    """Whether writing ``target`` would replace something recorded: a file of the session
-    (``NAME.*``) or, for a run folder's session, any session's file or the run's own files;
-    export's own default outputs excepted."""
+    """Whether writing ``target`` would replace something recorded: any session's event table,
+    a file of this session (``NAME.*``), a run folder's own files or its sessions' files - of
+    any run folder, not only this session's; export's own default outputs excepted."""
     if not target.is_file() or target.name.endswith(tuple(_EXPORT_SUFFIXES.values())):
         return False
+    if target.name.endswith(TABLE_SUFFIX):
+        return True
     folder = next(path.parent for path in (files.events, files.rrd) if path is not None)
     target, folder = target.resolve(), folder.resolve()
-    if target.parent != folder and target.parent != folder.parent:
-        return False
-    run_folder = folder.name == "sessions" and (folder.parent / "protocol.toml").is_file()
-    if target.parent == folder:
-        return target.name.startswith(f"{files.name}.") or (
-            run_folder and target.name.endswith((".parquet", ".rrd", ".arrows")))
-    return run_folder and target.name in _RUN_FILES
+    if target.parent == folder and target.name.startswith(f"{files.name}."):
+        return True
+    if target.parent.name == "sessions" and _is_run_folder(target.parent.parent):
+        return target.name.endswith((".parquet", ".rrd", ".arrows"))
+    return _is_run_folder(target.parent) and target.name in _RUN_FILES
 
 
-def export_events(files: SessionFiles, fmt: str, out: Path | None = None) -> Path:
+def _is_run_folder(folder: Path) -> bool:
+    return (folder / "protocol.toml").is_file()
+
+
+#: the file name ending of each export format
+_FORMAT_SUFFIXES = {"csv": ".csv", "parquet": ".parquet"}
+
+
+def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None = None) -> Path:
     """Write the session's event table as CSV or Parquet; return where.
 
     By default beside the session as ``NAME.events.csv`` or, since ``NAME.events.parquet`` is
-    the recording itself, ``NAME.export.parquet``; never over a recorded file.
+    the recording itself, ``NAME.export.parquet``; never over a recorded file. Without ``fmt``
+    the format follows the name of ``out`` (``.parquet``), else CSV; an ``out`` named for
+    another format is refused (a CSV written as ``x.parquet`` would pass for a table).
     """
     if files.events is None:
         raise RunFolderError(f"session {files.name}: expected an event table "
                              f"({files.name}{TABLE_SUFFIX}), found none")
+    if fmt is None:
+        fmt = "parquet" if out is not None and out.suffix == ".parquet" else "csv"
     target = out or files.events.with_name(files.name + _EXPORT_SUFFIXES[fmt])
     if target.is_dir():
         raise RunFolderError(f"--out {target}: expected a file to write, found a folder")
@@ -289,6 +315,9 @@ def export_events(files: SessionFiles, fmt: str, out: Path | None = None) -> Pat
     if _overwrites_a_record(files, target):
         raise RunFolderError(f"--out {target}: that file holds what was recorded; expected a "
                              f"new file or an earlier export (nothing was written)")
+    if target.suffix != _FORMAT_SUFFIXES[fmt]:
+        raise RunFolderError(f"--out {target}: expected a name ending {_FORMAT_SUFFIXES[fmt]} "
+                             f"for --format {fmt}, found '{target.name}' (nothing was written)")
     log = read_events(files.events)
     if fmt == "parquet":
         import pyarrow.parquet as pq
