@@ -188,29 +188,41 @@ def _quiet_dask() -> None:
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
-@contextmanager
-def _quiet_dask_on_interrupt() -> Iterator[None]:
+def _quiet_dask_on_interrupt():
     """Quiet Dask's loggers as Ctrl-C arrives, before the interrupt unwinds the sweep.
 
     The KeyboardInterrupt cancels the client's pending calls on its way out, and Dask's event
     loop thread logs the streams closed by that at once - before the sweep's own handler (see
     :func:`_quiet_dask`) could quiet it. A SIGINT handler quiets first, then raises as Python
-    would. Only the default handler is replaced, and only from the main thread.
+    would.
     """
+    return interrupt_on(signal.SIGINT, before=_quiet_dask)
+
+
+@contextmanager
+def interrupt_on(signum: int, before: Callable[[], None] | None = None) -> Iterator[None]:
+    """While inside, signal ``signum`` raises KeyboardInterrupt (after calling ``before``).
+
+    Only a signal's default handler is replaced (Python's for SIGINT, the system's for the
+    others: one the caller set, or a signal ignored, stays as it is), and only from the main
+    thread; the default is put back after.
+    """
+    default = signal.default_int_handler if signum == signal.SIGINT else signal.SIG_DFL
     if (threading.current_thread() is not threading.main_thread()
-            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+            or signal.getsignal(signum) is not default):
         yield
         return
 
     def interrupted(signum, frame):
-        _quiet_dask()
+        if before is not None:
+            before()
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGINT, interrupted)
+    signal.signal(signum, interrupted)
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signum, default)
 
 
 class _DaskSlots:

@@ -12,6 +12,7 @@ import math
 import os
 import re
 import select
+import signal
 import sys
 from pathlib import Path
 
@@ -208,6 +209,7 @@ def _newest(paths: list[Path]) -> Path:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from study.backends import interrupt_on
     from study.protocol import load_protocol
     from study.sweep import run_protocol
     from study.results import format_summary
@@ -220,8 +222,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
             protocol = dataclasses.replace(protocol, **overrides)
         except ConfigError as exc:  # (the option, not the protocol's key, was out of range)
             raise StudyError(f"--{exc}") from None
-    result = run_protocol(protocol, out=args.out, run_dir=args.run_dir, workers=args.workers,
-                          cluster=args.cluster, progress=not args.quiet, viewer=args.viewer)
+    # SIGTERM stops a sweep as Ctrl-C does: a batch system cancels a job with it (scancel,
+    # timeout), and run.json should then say "interrupted", not "running", and the command
+    # say how to finish.
+    with interrupt_on(signal.SIGTERM):
+        result = run_protocol(protocol, out=args.out, run_dir=args.run_dir,
+                              workers=args.workers, cluster=args.cluster,
+                              progress=not args.quiet, viewer=args.viewer)
     resumed = f" ({result.skipped} finished earlier)" if result.skipped else ""
     print(f"\n{protocol.name}: {len(protocol.conditions)} condition(s) x "
           f"{protocol.experiments} experiment(s) x {protocol.problems} problems "

@@ -448,6 +448,64 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     started = time.perf_counter()
     folder = new_run_folder(out, protocol) if run_dir is None else Path(run_dir)
     open_run_folder(folder, protocol)
+    with _run_lock(folder):
+        return _run_into(folder, protocol, spec, replayed, progress=progress, viewer=viewer,
+                         started=started)
+
+
+#: the lock file a ``study run`` holds while it writes into a run folder
+LOCK_FILE = ".study-run.lock"
+
+
+@contextlib.contextmanager
+def _run_lock(folder: Path) -> Iterator[None]:
+    """Hold the run folder's lock while a run writes into it.
+
+    A second ``study run`` into the same folder is refused instead of running the same sessions
+    again beside the first (and clearing its temporaries); :func:`sweep_status` tells a run in
+    progress from one whose process was killed. Where there is no ``fcntl`` (Windows), there
+    is no lock.
+    """
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    with open(folder / LOCK_FILE, "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            raise RunFolderError(f"{folder}: another study run is writing into this run folder "
+                                 f"({holder}); wait for it to finish or stop it, then run "
+                                 f"again") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"pid {os.getpid()} on {platform.node()}, since {_now()}\n")
+        handle.flush()
+        yield  # (closing the file releases the lock)
+
+
+def _run_in_progress(folder: Path) -> bool | None:
+    """Whether a ``study run`` holds the folder's lock now (None: no lock to tell by)."""
+    try:
+        import fcntl
+    except ImportError:
+        return None
+    if not (folder / LOCK_FILE).is_file():
+        return None  # (a folder from before the lock, or from a machine without one)
+    with open(folder / LOCK_FILE) as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        return False
+
+
+def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dict[str, tuple],
+              *, progress: bool, viewer: str | None, started: float) -> RunResult:
+    """The body of :func:`run_protocol`, in an opened and locked run folder."""
     _clean_temporaries(folder)
     everything = jobs(protocol)
     # (a session whose tables are all there but one cannot be read is run again)
@@ -684,6 +742,8 @@ class SweepStatus:
     backend: str | None = None
     damaged: list[str] = field(default_factory=list)
     """Sessions written once whose tables can no longer be read (a resume runs them again)."""
+    in_progress: bool | None = None
+    """A ``study run`` writes into the folder now (None: not known, a folder without a lock)."""
 
     def report(self) -> str:
         """Lines for the terminal."""
@@ -703,7 +763,7 @@ class SweepStatus:
         if self.damaged:
             lines.append(f"damaged    {', '.join(self.damaged)}: a table can no longer be read; "
                          f"a resume runs them again")
-        if self.done < self.total:
+        if self.done < self.total and not self.in_progress:
             lines.append(f"to finish: study run {self.folder / 'protocol.toml'} --run-dir "
                          f"{self.folder}")
         return "\n".join(lines)
@@ -743,11 +803,17 @@ def sweep_status(folder: Path) -> SweepStatus:
     done = sum(count for count, _ in by_condition.values())
     total = len(conditions) * experiments
     status = record.get("status", "unknown")
-    if status == "running" and done == total:
+    in_progress = _run_in_progress(folder)
+    if status == "running" and in_progress is False:
+        # its run.json says running, but no process holds the folder: killed, or lost its host
+        status = ("stopped (its process is gone: killed?)" if done < total else
+                  "finished, not yet combined (its process is gone)")
+    elif status == "running" and done == total:
         status = "finished, not yet combined"
     elif status == "complete" and done < total:
         status = "incomplete (sessions were removed or damaged after it completed)"
     return SweepStatus(folder=folder, protocol=name, status=status, total=total,
                        done=done, by_condition=by_condition,
                        failures=record.get("failures", []), updated=record.get("updated"),
-                       backend=record.get("backend"), damaged=damaged)
+                       backend=record.get("backend"), damaged=damaged,
+                       in_progress=in_progress)

@@ -7,6 +7,8 @@ import json
 import multiprocessing
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 from importlib import resources
@@ -14,8 +16,9 @@ from importlib import resources
 import pandas as pd
 import pytest
 
+from study.cli import main
 from study.errors import RunFolderError
-from study.protocol import Condition, Protocol, WorldConfig, load_protocol
+from study.protocol import Condition, Protocol, WorldConfig, dump_protocol, load_protocol
 from study.results import PROBLEM_SCHEMA, read_table
 from study.sweep import SweepFailed, run_protocol, sweep_status
 
@@ -332,3 +335,49 @@ def test_only_a_few_sessions_are_in_flight_at_once(tmp_path):
             in_flight.append(executor.submitted - taken + 1)
     assert len(in_flight) == 30 and executor.submitted == 30
     assert max(in_flight) == 2 * 2 + 2
+
+
+def test_a_run_in_progress_holds_its_folder_and_sigterm_stops_it_as_ctrl_c(tmp_path, capsys):
+    # A batch system cancels with SIGTERM; a second `study run` into the same folder, or a
+    # `study status` while the first runs, must tell a live run from a killed one.
+    protocol_file = tmp_path / "small.toml"
+    protocol_file.write_text(dump_protocol(small_protocol(experiments=6, problems=8000)))
+    folder = tmp_path / "run"
+    command = [sys.executable, "-m", "study", "run", str(protocol_file), "--run-dir",
+               str(folder), "--no-analyze", "--quiet"]
+
+    def start_and_wait_for(sessions: int) -> subprocess.Popen:
+        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                   text=True)
+        deadline = time.monotonic() + 120
+        while len(list((folder / "sessions").glob("*__0??.parquet"))) < sessions:
+            assert time.monotonic() < deadline and process.poll() is None, "no session landed"
+            time.sleep(0.01)
+        return process
+
+    first = start_and_wait_for(1)
+    try:
+        assert main(command[3:]) == 2  # (the same command, in this process)
+        err = capsys.readouterr().err
+        assert f"{folder}: another study run is writing into this run folder (pid " \
+               f"{first.pid} on " in err, err
+        status = sweep_status(folder)
+        assert status.status == "running" and status.in_progress is True
+        assert "to finish" not in status.report()  # (it is being finished)
+    finally:
+        first.send_signal(signal.SIGTERM)
+        stdout, stderr = first.communicate(timeout=60)
+    assert first.returncode == 130, (stdout, stderr)
+    assert "study: interrupted: stopped after" in stderr and f"--run-dir {folder}" in stderr
+    status = sweep_status(folder)
+    assert status.status == "interrupted" and status.in_progress is False and status.done < 12
+
+    second = start_and_wait_for(status.done + 1)
+    second.send_signal(signal.SIGKILL)
+    second.communicate(timeout=60)
+    status = sweep_status(folder)  # its run.json still says running: nobody holds the folder
+    assert status.status == "stopped (its process is gone: killed?)", status.status
+    assert f"to finish: study run {folder / 'protocol.toml'} --run-dir {folder}" in \
+        status.report()
+    assert run_protocol(load_protocol(protocol_file), run_dir=folder, progress=False).skipped
+    assert sweep_status(folder).status == "complete"
