@@ -16,7 +16,8 @@ import signal
 import sys
 from pathlib import Path
 
-from study.errors import ConfigError, StudyError, os_error_text, traceback_wanted
+from study.errors import (ConfigError, StudyError, os_error_text, study_command,
+                          traceback_wanted)
 
 DEFAULT_PROTOCOL = "quickstart"
 
@@ -239,7 +240,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if replay:
         shown = ", ".join(replay[:4]) + (f" and {len(replay) - 4} more" if len(replay) > 4 else "")
         print(f"Sessions to replay in the Rerun viewer ({shown}): "
-              f"study replay {result.folder} --session {replay[-1]}")
+              f"{study_command()} replay {result.folder} --session {replay[-1]}")
     if args.analyze:
         from analysis.report import analyze
 
@@ -411,7 +412,8 @@ def main(argv: list[str] | None = None) -> int:
         folder = getattr(exc, "folder", None)
         if folder is not None:  # a sweep: say how to pick it up again
             print(f"study: interrupted: {exc}; the finished ones are kept in {folder}; to "
-                  f"finish: study run {folder / 'protocol.toml'} --run-dir {folder}",
+                  f"finish: {study_command()} run {folder / 'protocol.toml'} --run-dir "
+                  f"{folder}",
                   file=sys.stderr)
         else:
             print("study: interrupted; what was recorded so far is kept", file=sys.stderr)

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import difflib
 import os
+import shlex
+import shutil
+import sys
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 
 
 class StudyError(Exception):
@@ -37,6 +41,24 @@ def traceback_wanted() -> bool:
     """Whether ``STUDY_TRACEBACK`` asks for the traceback of an operating-system error instead
     of its one-line message (a bug that raises one looks like a missing file otherwise)."""
     return os.environ.get("STUDY_TRACEBACK", "") not in ("", "0")
+
+
+def study_command() -> str:
+    """The ``study`` command as the user can type it again, for the hints in messages.
+
+    ``study`` where the shell finds this one by that name; else the path it was run by
+    (``.venv/bin/study`` after the README's install, which puts nothing on PATH), or
+    ``PYTHON -m study``. Elsewhere (a script using the library) plain ``study``.
+    """
+    invoked = sys.argv[0] if sys.argv else ""
+    if Path(invoked).name == "study":
+        found = shutil.which("study")
+        if found and Path(found).resolve() == Path(invoked).resolve():
+            return "study"
+        return shlex.quote(invoked)
+    if Path(invoked).name == "__main__.py" and Path(invoked).parent.name == "study":
+        return f"{shlex.quote(sys.executable)} -m study"
+    return "study"
 
 
 def os_error_text(exc: OSError) -> str:

@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 
 from study.cli import main
+from study.errors import study_command
 
 
 def test_run_with_the_embedded_default(tmp_path, capsys):
@@ -80,6 +81,29 @@ def test_the_installed_command_reports_errors_without_a_traceback(tmp_path):
     assert done.returncode == 2
     assert done.stderr == (f"study: error: {bad}, line 2: learner.mu: expected a number, found "
                            f"a string 'high'\n")
+
+
+def test_hints_name_the_study_command_as_it_can_be_typed_again(tmp_path, monkeypatch):
+    # The README's install puts the script in .venv/bin, not on PATH: a hint saying just
+    # 'study replay ...' would not run where the user is.
+    script = Path(sys.executable).parent / "study"
+    monkeypatch.setattr(sys, "argv", [str(script), "run"])
+    monkeypatch.setenv("PATH", str(tmp_path))  # (no study there)
+    assert study_command() == str(script)
+    monkeypatch.setenv("PATH", str(script.parent))
+    assert study_command() == "study"
+    monkeypatch.setattr(sys, "argv", [str(Path(main.__code__.co_filename).parent /
+                                          "__main__.py"), "run"])
+    assert study_command() == f"{sys.executable} -m study"
+    monkeypatch.setattr(sys, "argv", ["/somewhere/my-analysis.py"])  # a script using the library
+    assert study_command() == "study"
+    # the run's last line, as the installed command prints it
+    monkeypatch.setenv("PATH", str(tmp_path))
+    done = subprocess.run([script, "run", "--out", str(tmp_path), "--experiments", "1",
+                           "--problems", "10", "--quiet", "--no-analyze"], capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert f": {script} replay {tmp_path}" in done.stdout.splitlines()[-1], done.stdout
 
 
 def test_status_of_a_run_folder_and_its_resume(tmp_path, capsys):
