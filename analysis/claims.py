@@ -4,6 +4,11 @@ The thresholds that turn a measurement into a verdict are fixed here, before any
 at, and are printed in the report beside the numbers; they are never adjusted to a result.
 Conditions are compared experiment by experiment (every condition of an experiment sees the
 same start cells), with one-sided or two-sided paired t-tests where a test is needed.
+
+One reading rule was added after runs had been looked at (2026-12-15), towards caution, and
+changed no verdict of the runs in the README: a change of system error as large as a visible
+one that is not significant makes "no visible effect" not testable with the run, where before it
+counted as no effect (a quickstart run of 3 experiments read -26% at p = 0.38 as "reproduced").
 """
 
 from __future__ import annotations
@@ -159,7 +164,11 @@ def _early_claim(run: Run, early: list[EarlyRow], sensor_strings: int) -> Claim:
 def _error_claim(run: Run, baseline: str, teaching: list[tuple[str, int]]) -> Claim:
     parts = []
     large = []
-    for window, label in ((EARLY_ERROR_WINDOW, f"first {EARLY_ERROR_WINDOW} exploit problems"),
+    unconfirmed = []  # changes as large as a visible one that the test cannot confirm
+    exploit = run.problems[(run.problems["condition"] == baseline)
+                           & (run.problems["phase"] == "exploit")]
+    early = min(EARLY_ERROR_WINDOW, int(exploit.groupby("experiment").size().min()))
+    for window, label in ((EARLY_ERROR_WINDOW, f"first {early} exploit problems"),
                           (None, "whole run")):
         base = per_experiment(run.problems, baseline, "system_error", first=window)
         for name, _ in teaching:
@@ -169,20 +178,27 @@ def _error_claim(run: Run, baseline: str, teaching: list[tuple[str, int]]) -> Cl
             p = (float(stats.ttest_rel(paired.iloc[:, 1], paired.iloc[:, 0]).pvalue)
                  if len(paired) >= 2 else math.nan)
             parts.append(f"{name} {label}: {relative:+.1%} (p={p:.2g})")
-            if abs(relative) >= VISIBLE_ERROR_CHANGE and p < SIGNIFICANCE:
-                large.append((name, label, relative))
+            if abs(relative) >= VISIBLE_ERROR_CHANGE:
+                (large if p < SIGNIFICANCE else unconfirmed).append((name, label, relative))
     whole_large = [x for x in large if x[1] == "whole run"]
-    if not large:
-        verdict = REPRODUCED
-    elif not whole_large:
-        verdict = PARTLY
-    else:
+    if whole_large:
         verdict = NOT_REPRODUCED
+    elif large:
+        verdict = PARTLY
+    elif unconfirmed:
+        # "no visible effect" is not shown by a large change that is merely not significant
+        # (a run of a few experiments tests nothing): the run cannot tell
+        verdict = NOT_TESTABLE
+    else:
+        verdict = REPRODUCED
     why = (f"A visible effect is read as a relative change of the mean system error of at least "
            f"{VISIBLE_ERROR_CHANGE:.0%} that is also significant (paired t-test, two-sided, "
-           f"p < {SIGNIFICANCE}), against no teaching. "
+           f"p < {SIGNIFICANCE}), against no teaching; a change as large that is not "
+           f"significant is one this run can neither confirm nor rule out. "
            + ("No condition shows one." if not large else "Visible: " + ", ".join(
-               f"{n} over the {w} ({r:+.0%})" for n, w, r in large) + "."))
+               f"{n} over the {w} ({r:+.0%})" for n, w, r in large) + ".")
+           + ("" if not unconfirmed else " As large, not confirmed: " + ", ".join(
+               f"{n} over the {w} ({r:+.0%})" for n, w, r in unconfirmed) + "."))
     return Claim("error", _TEXTS["error"], "; ".join(parts), verdict, why)
 
 

@@ -118,7 +118,8 @@ def _markdown(run: Run, summary: pd.DataFrame, early: list[C.EarlyRow], spread: 
         lines += [f"- **{c.claim}** {c.why}"]
     lines += ["", f"Verdict thresholds (fixed in `analysis/claims.py` before looking at runs): "
               f"about twice = ratio in {list(C.TWICE_RANGE)}; a visible effect on system error = "
-              f"a change of at least {C.VISIBLE_ERROR_CHANGE:.0%} with p < {C.SIGNIFICANCE}; about "
+              f"a change of at least {C.VISIBLE_ERROR_CHANGE:.0%} with p < {C.SIGNIFICANCE} "
+              f"(one as large without it: not testable with the run); about "
               f"80% = at least {C.SPREAD_AT_500:.0%}, about 100% = at least "
               f"{C.SPREAD_BEYOND_1000:.0%}. Never tuned towards the paper.", ""]
     if not spread.empty:
@@ -127,8 +128,10 @@ def _markdown(run: Run, summary: pd.DataFrame, early: list[C.EarlyRow], spread: 
                   "|---|---|---:|---:|---:|---:|---:|"]
         for r in spread.itertuples():
             by = "macroclassifiers" if r.by == "macro" else "numerosity"
-            lines.append(f"| {r.condition} | {by} | {r.at_0:.0%} | {r.at_100:.0%} | "
-                         f"{r.at_500:.0%} | {r.at_1000:.0%} | {r.beyond_1000:.0%} |")
+            shares = (r.at_0, r.at_100, r.at_500, r.at_1000, r.beyond_1000)
+            # (a run shorter than a column's problem has no share there)
+            cells = " | ".join("-" if math.isnan(share) else f"{share:.0%}" for share in shares)
+            lines.append(f"| {r.condition} | {by} | {cells} |")
         lines += [""]
     lines += extra
     lines += ["## Figures", ""]

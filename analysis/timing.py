@@ -56,7 +56,9 @@ def condition_table(run: Run, load: pd.DataFrame) -> pd.DataFrame:
             continue
         teaching = condition.teaching
         timing = teaching.timing.value
-        budget = teaching.trials if teaching.timing is Timing.PRE else teaching.budget
+        # (no teaching uses no budget, whatever the protocol's top level set for the others)
+        budget = (0 if teaching.timing is Timing.NONE else
+                  teaching.trials if teaching.timing is Timing.PRE else teaching.budget)
         early = per_experiment(run.problems, condition.name, "steps", first=WINDOW)
         # The same early window without the problems the teacher taught in: passive and
         # anytime teaching teach within exploit problems, so the plain figure includes the

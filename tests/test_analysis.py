@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import shutil
 
@@ -9,7 +10,9 @@ import matplotlib.image
 import pandas as pd
 import pytest
 
+from analysis import claims as C
 from analysis.report import analyze
+from analysis.runs import load_run
 from study.cli import main
 from study.protocol import Condition, Protocol
 from study.results import read_table
@@ -79,6 +82,32 @@ def test_the_claims_table_gives_a_verdict_for_each_claim(analysed):
     assert "pre-5 is the closest" in claims.set_index("key").loc["spread", "why"]
 
 
+@pytest.mark.parametrize("factors, verdict", [
+    ((0.95, 0.96, 0.94), "reproduced"),  # a small change everywhere
+    ((0.70, 0.69, 0.71), "not reproduced"),  # a large change, the same in every experiment
+    ((0.40, 1.00, 0.70), "not testable with this run"),  # as large, but 3 experiments disagree
+])
+def test_no_visible_effect_on_system_error_is_not_read_off_a_test_without_power(
+        run_folder, factors, verdict):
+    # pre-5's system error set to the baseline's times a factor per experiment (pre-20 to the
+    # baseline's): what the claim reads is then known
+    run = load_run(run_folder)
+    problems = run.problems.copy()
+    base = problems[problems["condition"] == "no-teaching"].set_index(["experiment", "problem"])
+    for name in ("pre-5", "pre-20"):
+        rows = problems["condition"] == name
+        keys = list(zip(problems.loc[rows, "experiment"], problems.loc[rows, "problem"]))
+        scale = [factors[e] if name == "pre-5" else 1.0 for e, _ in keys]
+        problems.loc[rows, "system_error"] = base["system_error"].reindex(keys).to_numpy() * scale
+    claim = next(c for c in C.evaluate(dataclasses.replace(run, problems=problems), 100)
+                 if c.key == "error")
+    assert claim.verdict == verdict, (claim.measured, claim.why)
+    assert "first 250 exploit problems" in claim.measured  # (1200 problems: 600 exploit)
+    if verdict == "not testable with this run":
+        assert re.search(r"As large, not confirmed: pre-5 over the first 250 exploit problems "
+                         r"\(-3\d%\), pre-5 over the whole run \(-3\d%\)\.$", claim.why), claim.why
+
+
 def test_analyze_command_and_its_errors(run_folder, tmp_path, capsys):
     assert main(["analyze", str(run_folder), "--out", str(tmp_path / "a")]) == 0
     out = capsys.readouterr().out
@@ -110,7 +139,9 @@ def timing_run(tmp_path_factory):
 
     human = TeacherConfig(kind=TeacherKind.HUMAN, label="steady", human=HumanFactors())
     clock = ClockConfig(available_s=600.0)
-    conditions = [Condition(name="none", clock=clock)]
+    # (a budget on the untaught condition, as a protocol's top-level budget gives it: unused)
+    conditions = [Condition(name="none", clock=clock,
+                            teaching=TeachingConfig(timing=Timing.NONE, budget=10))]
     for timing, key in ((Timing.PRE, "trials"), (Timing.PASSIVE, "budget"),
                         (Timing.ANYTIME, "budget")):
         for budget in (5, 20):
@@ -130,6 +161,11 @@ def test_a_timing_run_gets_clock_load_and_pareto_figures(timing_run):
     report = result.report.read_text()
     assert "## The timing of teaching and the teacher's load" in report
     assert "### Pareto frontier" in report and "### The appropriate point" in report
+    # a run of 300 problems: the early system-error window is what it has, and the spread
+    # table has no share at problem 500 or later (a dash, not 'nan%')
+    assert "pre-5 first 150 exploit problems: " in report and "first 250" not in report
+    assert "| pre-5 | macroclassifiers | " in report and "nan" not in report
+    assert re.search(r"\| pre-5 \| macroclassifiers \| \d+% \| \d+% \| - \| - \| - \|", report)
 
 
 def test_the_load_table_is_the_mean_of_the_sessions(timing_run):
@@ -142,6 +178,7 @@ def test_the_load_table_is_the_mean_of_the_sessions(timing_run):
         for column in ("teach_count", "vigilance_s", "load_index"):
             assert table.loc[condition, column] == pytest.approx(sessions[column].mean())
     assert table.loc["none", "load_index"] == 0.0
+    assert table.loc["none", "budget"] == 0  # (its teaching config holds a budget of 10)
     assert (table.loc["anytime-5", "interventions"] <= 5) and (table.loc["passive-5",
                                                                        "answered"] <= 5)
 
