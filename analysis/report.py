@@ -33,6 +33,8 @@ class Analysis:
     report: Path
     figures: list[Path]
     claims: list[C.Claim]
+    cut_short: str | None = None
+    """How much of a run cut short the analysis covers (None: the whole run)."""
 
 
 def analyze(run_folder: Path, out: Path | None = None,
@@ -80,7 +82,15 @@ def analyze(run_folder: Path, out: Path | None = None,
     report = out / "report.md"
     report.write_text(_markdown(run, summary, early, spread, verdicts, made, out, extra))
     made += timing_figures
-    return Analysis(folder=out, report=report, figures=made, claims=verdicts)
+    return Analysis(folder=out, report=report, figures=made, claims=verdicts,
+                    cut_short=None if run.complete else _cut_short(run))
+
+
+def _cut_short(run: Run, cut: str = "This run was cut short") -> str:
+    done = run.record.get("sessions_done", "?")
+    total = run.record.get("sessions_total", "?")
+    return (f"{cut} ({done} of {total} sessions finished): the figures and numbers cover the "
+            f"finished sessions only.")
 
 
 def _fmt(value: float, digits: int = 2) -> str:
@@ -98,10 +108,7 @@ def _markdown(run: Run, summary: pd.DataFrame, early: list[C.EarlyRow], spread: 
               f"{run.problems['experiment'].nunique()} experiment(s), {p.problems} problems each "
               f"(explore and exploit alternating; teaching trials before problem 0)."]
     if not run.complete:
-        done = run.record.get("sessions_done", "?")
-        total = run.record.get("sessions_total", "?")
-        lines += ["", f"**This run was cut short** ({done} of {total} sessions finished): "
-                  f"the figures and numbers cover the finished sessions only."]
+        lines += ["", _cut_short(run, "**This run was cut short**")]
     lines += ["", "## Summary", "", format_summary(summary), ""]
     lines += ["## Early performance (first 50 exploit problems)", "",
               "| condition | teaching trials | steps to food | 95% CI ± | no teaching / this | "

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import glob
 import json
 import math
 import os
@@ -191,7 +192,12 @@ _RUN_STAMP = re.compile(r"__(\d{8}-\d{6})(?:-(\d+))?$")
 
 def _newest(paths: list[Path]) -> Path:
     """The one folder a command works on, where a pattern such as ``runs/quickstart__seed1__*/``
-    matched several: the newest run (by the time in its name, else by modification time)."""
+    matched several: the newest run (by the time in its name, else by modification time).
+
+    A pattern that reaches here unexpanded (quoted, or from a shell that does not expand) is
+    expanded here, as the shell would have.
+    """
+    paths = [match for path in paths for match in _expanded(path)]
     if len(paths) == 1:
         return paths[0]
     if not all(path.is_dir() for path in paths):
@@ -209,6 +215,24 @@ def _newest(paths: list[Path]) -> Path:
     return newest
 
 
+def _check_folder_option(option: str, folder: Path | None, what: str) -> None:
+    """A folder option (made if missing) that names a file is said so before any work."""
+    if folder is not None and folder.exists() and not folder.is_dir():
+        raise StudyError(f"{option} {folder}: expected a folder {what}, found a file")
+
+
+def _expanded(path: Path) -> list[Path]:
+    """``path``, or the paths its pattern matches when it is a pattern naming nothing."""
+    text = str(path)
+    if path.exists() or not any(char in text for char in "*?["):
+        return [path]
+    matches = sorted(glob.glob(text))
+    if not matches:
+        raise StudyError(f"{text}: expected a run folder or file, found nothing that matches "
+                         f"this pattern")
+    return [Path(match) for match in matches]
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from study.backends import interrupt_on
     from study.protocol import load_protocol
@@ -216,6 +240,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from study.results import format_summary
 
     protocol = load_protocol(args.protocol)
+    _check_folder_option("--out", args.out, "to make the run folder in")
     overrides = {k: v for k, v in (("seed", args.seed), ("experiments", args.experiments),
                                    ("problems", args.problems)) if v is not None}
     if overrides:
@@ -277,7 +302,10 @@ def _cmd_status(args: argparse.Namespace) -> int:
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from analysis.report import analyze
 
+    _check_folder_option("--out", args.out, "for the figures and report")
     result = analyze(_newest(args.run_dir), args.out, args.target_steps)
+    if result.cut_short:
+        print(result.cut_short)
     for claim in result.claims:
         print(f"{claim.verdict:>28s}  {claim.claim}")
     print(f"\nReport: {result.report}")

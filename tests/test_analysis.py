@@ -119,7 +119,8 @@ def test_analyze_command_and_its_errors(run_folder, tmp_path, capsys):
     assert "expected protocol.toml in a run folder, found none" in capsys.readouterr().err
 
 
-def test_a_run_cut_short_is_analysed_from_its_finished_sessions(run_folder, tmp_path):
+def test_a_run_cut_short_is_analysed_from_its_finished_sessions(run_folder, tmp_path,
+                                                                 capsys):
     cut = tmp_path / "cut"
     shutil.copytree(run_folder, cut)
     (cut / "problems.parquet").unlink()
@@ -127,8 +128,12 @@ def test_a_run_cut_short_is_analysed_from_its_finished_sessions(run_folder, tmp_
         extra.unlink()
     result = analyze(cut)
     report = result.report.read_text()
-    assert "This run was cut short" in report
+    assert "**This run was cut short** (" in report
     assert "pre-20" not in pd.read_csv(result.folder / "early.csv")["condition"].tolist()
+    # the command says so too, not only the report
+    assert main(["analyze", str(cut)]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith("This run was cut short (") and "cover the finished sessions" in first
 
 
 @pytest.fixture(scope="module")

@@ -158,6 +158,14 @@ def test_a_pattern_that_matches_several_runs_takes_the_newest(tmp_path, capsys):
         in captured.out
     assert main(["status", str(older), str(newer)]) == 0
     assert capsys.readouterr().out.startswith(f"{newer}: quickstart, complete")
+    # the pattern quoted, so that no shell expanded it: expanded here as the shell would
+    assert main(["status", str(tmp_path / "quickstart__seed1__*")]) == 0
+    captured = capsys.readouterr()
+    assert f"using the newest, {newer}" in captured.err
+    assert captured.out.startswith(f"{newer}: quickstart, complete")
+    assert main(["status", str(tmp_path / "table1__*")]) == 2
+    assert (f"{tmp_path / 'table1__*'}: expected a run folder or file, found nothing that "
+            f"matches this pattern") in capsys.readouterr().err
     # a folder that is no run ranks below the runs, however new; a run's sessions folder
     # keeps the protocol's order
     (tmp_path / "notes").mkdir()
@@ -231,8 +239,16 @@ def test_a_viewer_to_spawn_needs_a_display(tmp_path, capsys, monkeypatch):
 def test_a_file_that_cannot_be_written_ends_in_one_line(tmp_path, capsys):
     occupied = tmp_path / "a-file"
     occupied.write_text("not a folder")
-    code = main(["run", "--out", str(occupied), "--experiments", "1", "--problems", "5",
-                 "--quiet", "--no-analyze"])
+    # a folder option naming a file: said before any work
+    for command, what in ((["run", "--out", str(occupied), "--quiet"], "to make the run folder in"),
+                          (["analyze", str(tmp_path), "--out", str(occupied)],
+                           "for the figures and report")):
+        assert main(command) == 2
+        assert capsys.readouterr().err == (f"study: error: --out {occupied}: expected a folder "
+                                           f"{what}, found a file\n")
+    # a folder that cannot be made: the system's words, with the path, in one line
+    code = main(["run", "--out", str(occupied / "runs"), "--experiments", "1", "--problems",
+                 "5", "--quiet", "--no-analyze"])
     err = capsys.readouterr().err
     assert code == 2
     assert err.startswith(f"study: error: {occupied}") and "Not a directory" in err, err
@@ -245,8 +261,8 @@ def test_study_traceback_shows_where_a_file_error_came_from(tmp_path, monkeypatc
     occupied.write_text("not a folder")
     monkeypatch.setenv("STUDY_TRACEBACK", "1")
     with pytest.raises(NotADirectoryError) as raised:
-        main(["run", "--out", str(occupied), "--experiments", "1", "--problems", "5", "--quiet",
-              "--no-analyze"])
+        main(["run", "--out", str(occupied / "runs"), "--experiments", "1", "--problems", "5",
+              "--quiet", "--no-analyze"])
     assert raised.value.filename is not None and str(occupied) in raised.value.filename
     assert occupied.read_text() == "not a folder"
 
