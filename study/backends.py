@@ -117,13 +117,16 @@ def _process_pool(workers: int) -> Iterator[Backend]:
     _check_spawn_guard("a process pool")
     # "spawn": workers start clean (no forked numba or thread state) on every platform.
     context = multiprocessing.get_context("spawn")
-    backend = Backend(f"process pool ({workers} workers)",
-                      cf.ProcessPoolExecutor(max_workers=workers, mp_context=context),
-                      slots=lambda: workers)
+
+    def pool() -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                                      initializer=_exit_with_parent, initargs=(os.getpid(),))
+
+    backend = Backend(f"process pool ({workers} workers)", pool(), slots=lambda: workers)
 
     def restart() -> None:
         backend.executor.shutdown(wait=False, cancel_futures=True)
-        backend.executor = cf.ProcessPoolExecutor(max_workers=workers, mp_context=context)
+        backend.executor = pool()
         backend.restarts += 1
 
     backend.restart = restart
@@ -131,6 +134,21 @@ def _process_pool(workers: int) -> Iterator[Backend]:
         yield backend
     finally:
         backend.executor.shutdown(wait=True, cancel_futures=True)
+
+
+def _exit_with_parent(parent: int, every_s: float = 1.0) -> None:
+    """In a pool worker: end the process once the sweep that started it is gone.
+
+    A sweep killed outright (SIGKILL, the OOM killer) cannot stop its workers, and a worker
+    whose result nobody reads blocks for ever on writing it. A daemon thread looks every
+    ``every_s`` whether the worker's parent is still the sweep (an orphan is handed to another).
+    """
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 @contextmanager

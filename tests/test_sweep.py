@@ -12,6 +12,7 @@ import sys
 import threading
 import time
 from importlib import resources
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -381,3 +382,50 @@ def test_a_run_in_progress_holds_its_folder_and_sigterm_stops_it_as_ctrl_c(tmp_p
         status.report()
     assert run_protocol(load_protocol(protocol_file), run_dir=folder, progress=False).skipped
     assert sweep_status(folder).status == "complete"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads children from /proc")
+def test_pool_workers_end_with_a_sweep_killed_outright(tmp_path):
+    # SIGKILL (or the OOM killer) gives the sweep no chance to stop its workers; they must not
+    # live on, blocked on writing results nobody reads.
+    protocol_file = tmp_path / "small.toml"
+    protocol_file.write_text(dump_protocol(small_protocol(experiments=6, problems=8000)))
+    folder = tmp_path / "run"
+    sweep = subprocess.Popen([sys.executable, "-m", "study", "run", str(protocol_file),
+                              "--run-dir", str(folder), "--workers", "2", "--no-analyze",
+                              "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def children() -> list[int]:
+        found = []
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:  # (the command's name in parentheses may hold spaces: split after it)
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue  # a process that ended meanwhile
+            if int(fields[1]) == sweep.pid:
+                found.append(int(stat.parent.name))
+        return found
+
+    deadline = time.monotonic() + 120
+    while not list((folder / "sessions").glob("*__0??.parquet")):
+        assert time.monotonic() < deadline and sweep.poll() is None, "no session landed"
+        time.sleep(0.01)
+    workers = children()
+    assert len(workers) >= 2  # (the pool's workers, and multiprocessing's resource tracker)
+    sweep.kill()
+    sweep.wait()
+    deadline = time.monotonic() + 20
+    alive = workers
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = [pid for pid in alive if _running(pid)]
+    assert not alive, f"processes of the killed sweep still running: {alive}"
+
+
+def _running(pid: int) -> bool:
+    """Whether ``pid`` is a live process (a zombie, ended but not reaped, is not)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
