@@ -112,7 +112,8 @@ def cheapest(table: pd.DataFrame, target_steps: float | None) -> Target:
     if target_steps is None:
         baseline = table[table["timing"] == "none"]
         if baseline.empty:
-            return Target(math.nan, "no no-teaching condition to set a default target", None, 0)
+            return Target(math.nan, "no no-teaching condition to set the default target by",
+                          None, 0)
         target_steps = DEFAULT_TARGET_SHARE * float(baseline["early_steps"].iloc[0])
         how = (f"{1 - DEFAULT_TARGET_SHARE:.0%} fewer early steps than no teaching "
                f"(`study analyze --target-steps X` sets another)")
@@ -275,8 +276,11 @@ def section(run: Run, load: pd.DataFrame, out: Path, target_steps: float | None
     for r in frontier.itertuples():
         lines.append(f"| {r.condition} | {r.load_index:.1%} | {r.early_steps:.2f} |")
     lines += ["", "### The appropriate point: cheapest timing and budget for a target", ""]
-    if target.cheapest is None:
-        lines.append(f"Target: early steps at most {_na(target.steps)} ({target.how}): no "
+    if math.isnan(target.steps):
+        lines.append(f"No target ({target.how}; `study analyze --target-steps X` sets "
+                     f"one).")
+    elif target.cheapest is None:
+        lines.append(f"Target: early steps at most {target.steps:.2f} ({target.how}): no "
                      f"teaching condition reached it.")
     else:
         c = target.cheapest

@@ -162,6 +162,10 @@ def format_summary(summary: pd.DataFrame) -> str:
     header = ("| condition | experiments | steps to food, first 50 exploit | "
               "steps to food, last 50 exploit | system error, last 50 | macroclassifiers |")
     lines = [header, "|---|---:|---:|---:|---:|---:|"]
+    if summary.empty:
+        # (problems alternate explore, exploit from problem 0: a run of one has no exploit one)
+        return "\n".join(lines + ["", "(no exploit problem yet: the summary is of the exploit "
+                                       "problems, every second one from problem 1)"])
     for row in summary.itertuples(index=False):
         lines.append(
             f"| {row.condition} | {row.experiments} | "

@@ -211,6 +211,19 @@ def test_a_target_names_the_cheapest_condition_that_reaches_it(timing_run):
     assert "no teaching condition reached it" in never.report.read_text()
 
 
+def test_a_timing_run_without_no_teaching_has_no_default_target(timing_run, tmp_path):
+    folder, _ = timing_run
+    copy = tmp_path / "without-none"
+    shutil.copytree(folder, copy)
+    (copy / "problems.parquet").unlink()
+    for session in (copy / "sessions").glob("none__*"):
+        session.unlink()
+    report = analyze(copy).report.read_text()
+    assert ("No target (no no-teaching condition to set the default target by; `study analyze "
+            "--target-steps X` sets one).") in report
+    assert "at most -" not in report and "at most nan" not in report
+
+
 def test_a_run_is_analysed_with_the_map_it_ran_on(tmp_path):
     from importlib import resources
 

@@ -338,3 +338,11 @@ def test_run_options_beyond_what_a_protocol_may_hold_are_named(tmp_path, capsys)
         assert capsys.readouterr().err.startswith(
             f"study: error: {option}: expected an integer in 1..{limit}, found {value}")
     assert not any(tmp_path.iterdir())
+
+
+def test_a_run_too_short_for_the_summary_says_why_it_is_empty(tmp_path, capsys):
+    assert main(["run", "--out", str(tmp_path), "--experiments", "1", "--problems", "1",
+                 "--quiet", "--no-analyze"]) == 0
+    out = capsys.readouterr().out
+    assert "|---|---:|---:|---:|---:|---:|\n\n(no exploit problem yet: the summary is of the " \
+           "exploit problems, every second one from problem 1)" in out, out
