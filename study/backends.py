@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Any
 
@@ -59,6 +59,15 @@ class BackendSpec:
 
     workers: int | None = None
     cluster: str | None = None
+    from_environment: bool = field(default=False, compare=False)
+    """The cluster's address came from ``DASK_SCHEDULER_ADDRESS``, not ``--cluster``."""
+
+    @property
+    def cluster_option(self) -> str:
+        """Where the cluster was asked for, as messages name it."""
+        if self.from_environment:
+            return f"{SCHEDULER_ADDRESS_ENV}={self.cluster}"
+        return f"--cluster {self.cluster}"
 
     @classmethod
     def resolve(cls, workers: int | None = None, cluster: str | None = None,
@@ -66,14 +75,15 @@ class BackendSpec:
         """The spec from the options, with ``DASK_SCHEDULER_ADDRESS`` standing in for
         ``--cluster`` when neither ``--cluster`` nor ``--workers`` is given (``--workers``
         alone asks for local processes)."""
+        from_environment = False
         if cluster is None and workers is None and environ.get(SCHEDULER_ADDRESS_ENV):
-            cluster = environ[SCHEDULER_ADDRESS_ENV]
+            cluster, from_environment = environ[SCHEDULER_ADDRESS_ENV], True
         if workers is not None and workers < 1:
             raise StudyError(f"--workers: expected an integer >= 1, found {workers}")
         if cluster is not None and cluster != LOCAL and workers is not None:
             raise StudyError(f"--workers: an existing Dask cluster ({cluster}) has its own "
                              f"workers; drop --workers, or use --cluster local")
-        return cls(workers=workers, cluster=cluster)
+        return cls(workers=workers, cluster=cluster, from_environment=from_environment)
 
     @property
     def in_process(self) -> bool:
@@ -156,7 +166,7 @@ def _dask(spec: BackendSpec) -> Iterator[Backend]:
     try:
         from distributed import Client, LocalCluster
     except ImportError:
-        raise StudyError(f"--cluster {spec.cluster}: Dask is not installed here; install the "
+        raise StudyError(f"{spec.cluster_option}: Dask is not installed here; install the "
                          f"cluster extra: pip install 'ics-study[cluster]'") from None
     cluster = None
     try:
@@ -180,12 +190,12 @@ def _dask(spec: BackendSpec) -> Iterator[Backend]:
             try:
                 client = Client(spec.cluster, timeout=CONNECT_TIMEOUT_S)
             except (OSError, TimeoutError, ValueError) as exc:
-                raise StudyError(f"--cluster {spec.cluster}: could not reach a Dask scheduler "
+                raise StudyError(f"{spec.cluster_option}: could not reach a Dask scheduler "
                                  f"there ({exc}); start one with 'dask scheduler', or check "
-                                 f"the address ({SCHEDULER_ADDRESS_ENV} if set)") from None
+                                 f"the address") from None
             name = f"Dask cluster at {spec.cluster}"
         with _quiet_dask_on_interrupt(), client:  # (the handler also covers the close)
-            _check_workers(client, spec.cluster)
+            _check_workers(client, spec.cluster_option)
             slots = _DaskSlots(client)
             try:
                 yield Backend(name, client.get_executor(pure=False), slots=slots,
@@ -274,18 +284,19 @@ def _study_version() -> str:
         return "unknown"
 
 
-def _check_workers(client, address: str) -> None:
-    """Fail early, and clearly, where the workers cannot run this version of ``study``."""
+def _check_workers(client, asked: str) -> None:
+    """Fail early, and clearly, where the workers cannot run this version of ``study``
+    (``asked``: where the cluster was asked for, as :attr:`BackendSpec.cluster_option`)."""
     try:
         identities = client.run(worker_identity)
     except (ImportError, ModuleNotFoundError) as exc:
-        raise StudyError(f"--cluster {address}: the Dask workers cannot import the study "
+        raise StudyError(f"{asked}: the Dask workers cannot import the study "
                          f"package ({exc}); install ics-study where the workers run (see "
                          f"'Running on a cluster' in the README)") from None
     mine = _study_version()
     for worker, identity in identities.items():
         if identity["ics-study"] != mine:
-            raise StudyError(f"--cluster {address}: worker {worker} runs ics-study "
+            raise StudyError(f"{asked}: worker {worker} runs ics-study "
                              f"{identity['ics-study']}, this machine {mine}; install the same "
                              f"version on both, so that results do not depend on the worker")
 

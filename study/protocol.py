@@ -525,7 +525,8 @@ def load_protocol(spec: str | Path, *, map_copies: Mapping[str, Path] | None = N
     if not path.is_file():
         raise ProtocolError(
             f"protocol '{spec_str}': expected a TOML file or a built-in protocol "
-            f"({', '.join(builtin_protocols())}), found neither"
+            f"({', '.join(builtin_protocols())}), found "
+            f"{'a folder' if path.is_dir() else 'neither'}"
         )
     try:
         # utf-8-sig: a byte-order mark (some Windows editors write one) is no TOML error

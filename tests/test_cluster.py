@@ -21,6 +21,7 @@ import pytest
 from distributed import Client
 
 from study.backends import BackendSpec
+from study.cli import main
 from study.errors import StudyError
 from study.protocol import Condition, Protocol, WorldConfig, dump_protocol
 from study.recording.files import read_rrd
@@ -199,10 +200,14 @@ def test_a_local_dask_cluster_runs_the_same_sweep(reference, tmp_path):
     assert record["backend"] == "local Dask cluster (2 workers)"
 
 
-def test_an_unreachable_scheduler_is_a_clear_error(tmp_path):
-    with pytest.raises(StudyError, match="could not reach a Dask scheduler there"):
-        run_protocol(small_protocol(), run_dir=tmp_path / "run",
-                     cluster="tcp://127.0.0.1:9", progress=False)
+def test_an_unreachable_scheduler_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    # (an address from the environment: named as the environment's, not as --cluster)
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", "tcp://127.0.0.1:9")
+    assert main(["run", "--run-dir", str(tmp_path / "env"), "--experiments", "1", "--problems",
+                 "5", "--quiet", "--no-analyze"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("study: error: DASK_SCHEDULER_ADDRESS=tcp://127.0.0.1:9: could not "
+                          "reach a Dask scheduler there ("), err
 
 
 def test_the_scheduler_address_comes_from_the_environment_unless_workers_are_asked_for():
@@ -211,6 +216,11 @@ def test_the_scheduler_address_comes_from_the_environment_unless_workers_are_ask
     assert BackendSpec.resolve(workers=3, environ=environ) == BackendSpec(workers=3)
     assert BackendSpec.resolve(cluster="local", environ=environ).cluster == "local"
     assert BackendSpec.resolve(environ={}).in_process
+    # what messages call it
+    assert BackendSpec.resolve(environ=environ).cluster_option == \
+        "DASK_SCHEDULER_ADDRESS=tcp://10.0.0.1:8786"
+    assert BackendSpec.resolve(cluster="tcp://10.0.0.2:8786", environ=environ).cluster_option \
+        == "--cluster tcp://10.0.0.2:8786"
     with pytest.raises(StudyError, match="has its own workers; drop --workers"):
         BackendSpec.resolve(workers=2, cluster="tcp://10.0.0.1:8786", environ={})
 

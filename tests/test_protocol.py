@@ -298,3 +298,6 @@ def test_a_missing_protocol_file(tmp_path, capsys):
     err = capsys.readouterr().err
     assert ("nope.toml': expected a TOML file or a built-in protocol (quickstart), found "
             "neither") in err
+    assert main(["run", str(tmp_path)]) == 2  # a folder (of protocols, say)
+    assert (f"protocol '{tmp_path}': expected a TOML file or a built-in protocol (quickstart), "
+            f"found a folder") in capsys.readouterr().err
