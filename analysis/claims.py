@@ -165,8 +165,12 @@ def _error_claim(run: Run, baseline: str, teaching: list[tuple[str, int]]) -> Cl
     parts = []
     large = []
     unconfirmed = []  # changes as large as a visible one that the test cannot confirm
+    untested = []  # fewer than two experiments to test with
     exploit = run.problems[(run.problems["condition"] == baseline)
                            & (run.problems["phase"] == "exploit")]
+    if exploit.empty:
+        return Claim("error", _TEXTS["error"], "-", NOT_TESTABLE,
+                     f"the run has no exploit problem of {baseline} to compare with")
     early = min(EARLY_ERROR_WINDOW, int(exploit.groupby("experiment").size().min()))
     for window, label in ((EARLY_ERROR_WINDOW, f"first {early} exploit problems"),
                           (None, "whole run")):
@@ -178,16 +182,18 @@ def _error_claim(run: Run, baseline: str, teaching: list[tuple[str, int]]) -> Cl
             p = (float(stats.ttest_rel(paired.iloc[:, 1], paired.iloc[:, 0]).pvalue)
                  if len(paired) >= 2 else math.nan)
             parts.append(f"{name} {label}: {relative:+.1%} (p={p:.2g})")
-            if abs(relative) >= VISIBLE_ERROR_CHANGE:
+            if len(paired) < 2:
+                untested.append((name, label, relative))
+            elif abs(relative) >= VISIBLE_ERROR_CHANGE:
                 (large if p < SIGNIFICANCE else unconfirmed).append((name, label, relative))
     whole_large = [x for x in large if x[1] == "whole run"]
     if whole_large:
         verdict = NOT_REPRODUCED
     elif large:
         verdict = PARTLY
-    elif unconfirmed:
+    elif unconfirmed or untested:
         # "no visible effect" is not shown by a large change that is merely not significant
-        # (a run of a few experiments tests nothing): the run cannot tell
+        # (a run of a few experiments tests nothing), nor by no test: the run cannot tell
         verdict = NOT_TESTABLE
     else:
         verdict = REPRODUCED
@@ -198,7 +204,9 @@ def _error_claim(run: Run, baseline: str, teaching: list[tuple[str, int]]) -> Cl
            + ("No condition shows one." if not large else "Visible: " + ", ".join(
                f"{n} over the {w} ({r:+.0%})" for n, w, r in large) + ".")
            + ("" if not unconfirmed else " As large, not confirmed: " + ", ".join(
-               f"{n} over the {w} ({r:+.0%})" for n, w, r in unconfirmed) + "."))
+               f"{n} over the {w} ({r:+.0%})" for n, w, r in unconfirmed) + ".")
+           + ("" if not untested else " Not tested (fewer than two experiments): " + ", ".join(
+               f"{n} over the {w} ({r:+.0%})" for n, w, r in untested) + "."))
     return Claim("error", _TEXTS["error"], "; ".join(parts), verdict, why)
 
 

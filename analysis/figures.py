@@ -37,8 +37,8 @@ def _plot_band(ax, curve: Band, label: str, color) -> None:
 
 def _log_axis(ax, ticks) -> None:
     """A log y axis labelled with plain numbers; a note instead when nothing was plotted."""
-    if not any(len(line.get_ydata()) and np.nanmax(line.get_ydata()) > 0
-               for line in ax.get_lines()):
+    if not any(np.any(np.asarray(line.get_ydata(), dtype=float) > 0)
+               for line in ax.get_lines()):  # (NaN compares False: an all-NaN line is empty)
         ax.text(0.5, 0.5, f"too few exploit problems for a {WINDOW}-problem moving average",
                 transform=ax.transAxes, ha="center", va="center")
         return

@@ -240,7 +240,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from study.results import format_summary
 
     protocol = load_protocol(args.protocol)
-    _check_folder_option("--out", args.out, "to make the run folder in")
+    if args.run_dir is None:  # (with --run-dir, --out and its default are not used)
+        _check_folder_option("--out", args.out, "to make the run folder in")
     overrides = {k: v for k, v in (("seed", args.seed), ("experiments", args.experiments),
                                    ("problems", args.problems)) if v is not None}
     if overrides:
@@ -342,8 +343,11 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from study.recording.files import export_events, locate, session_status
 
     files = locate(_newest(args.session), args.name)
-    print(session_status(files))
-    print(f"wrote {export_events(files, args.format, args.out)}")
+    # written to a stream (--out /dev/stdout, a pipe): what is said goes beside it, to stderr
+    streamed = args.out is not None and args.out.exists() and not args.out.is_file()
+    said = sys.stderr if streamed else sys.stdout
+    print(session_status(files), file=said)
+    print(f"wrote {export_events(files, args.format, args.out)}", file=said)
     return 0
 
 

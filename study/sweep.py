@@ -64,6 +64,11 @@ from study.results import (
 from study.session import RecordingPlan, run_session, session_name
 from study.world import builtin_maps, load_map
 
+try:
+    import fcntl
+except ImportError:  # (Windows: run folders are not locked)
+    fcntl = None
+
 #: How often a session may lose its worker (a crash, a kill) before it counts as failed.
 MAX_WORKER_DEATHS = 3
 #: Seconds between updates of run.json while a sweep runs (``study status`` reads it).
@@ -455,6 +460,8 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
 
 #: the lock file a ``study run`` holds while it writes into a run folder
 LOCK_FILE = ".study-run.lock"
+#: tries at the lock, 0.1 s apart, before a run is refused as another's
+LOCK_TRIES = 5
 
 
 @contextlib.contextmanager
@@ -466,32 +473,42 @@ def _run_lock(folder: Path) -> Iterator[None]:
     progress from one whose process was killed. Where there is no ``fcntl`` (Windows), there
     is no lock.
     """
-    try:
-        import fcntl
-    except ImportError:
+    if fcntl is None:
         yield
         return
     with open(folder / LOCK_FILE, "a+") as handle:
+        if _lock(handle, folder):
+            handle.seek(0)
+            handle.truncate()
+            handle.write(f"pid {os.getpid()} on {platform.node()}, since {_now()}\n")
+            handle.flush()
+        yield  # (closing the file releases the lock)
+
+
+def _lock(handle, folder: Path) -> bool:
+    """Take the run folder's lock; False where its file system has none (the run goes on)."""
+    # (a few tries: a `study status` looking at the lock holds it for an instant)
+    for attempt in range(LOCK_TRIES):
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
         except BlockingIOError:
-            handle.seek(0)
-            holder = handle.read().strip() or "another process"
-            raise RunFolderError(f"{folder}: another study run is writing into this run folder "
-                                 f"({holder}); wait for it to finish or stop it, then run "
-                                 f"again") from None
-        handle.seek(0)
-        handle.truncate()
-        handle.write(f"pid {os.getpid()} on {platform.node()}, since {_now()}\n")
-        handle.flush()
-        yield  # (closing the file releases the lock)
+            if attempt + 1 < LOCK_TRIES:
+                time.sleep(0.1)
+        except OSError as exc:  # a file system without locks (ENOLCK, ENOSYS, EOPNOTSUPP)
+            print(f"study: {folder / LOCK_FILE}: cannot lock it here ({exc.strerror or exc}); "
+                  f"running without the lock: a second run into this folder would not be "
+                  f"refused", file=sys.stderr)
+            return False
+    handle.seek(0)
+    holder = handle.read().strip() or "another process"
+    raise RunFolderError(f"{folder}: another study run is writing into this run folder "
+                         f"({holder}); wait for it to finish or stop it, then run again")
 
 
 def _run_in_progress(folder: Path) -> bool | None:
     """Whether a ``study run`` holds the folder's lock now (None: no lock to tell by)."""
-    try:
-        import fcntl
-    except ImportError:
+    if fcntl is None:
         return None
     if not (folder / LOCK_FILE).is_file():
         return None  # (a folder from before the lock, or from a machine without one)
@@ -500,6 +517,8 @@ def _run_in_progress(folder: Path) -> bool | None:
             fcntl.flock(handle, fcntl.LOCK_SH | fcntl.LOCK_NB)
         except BlockingIOError:
             return True
+        except OSError:  # a file system without locks: cannot tell
+            return None
         return False
 
 
@@ -610,7 +629,12 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
             f"{len(failures)} of {len(everything)} sessions failed:\n  {shown}{more}\n"
             f"the other {record['sessions_done']} are in {folder} (tracebacks in run.json); "
             f"run again with --run-dir {folder} to retry the failed ones", failures, folder)
-    summary = _combine(folder, protocol)
+    try:
+        summary = _combine(folder, protocol)
+    except KeyboardInterrupt:  # (Ctrl-C or SIGTERM while the tables are combined)
+        record.update(status="interrupted", updated=_now())
+        _write_record(folder, record)
+        raise SweepInterrupted(folder, record["sessions_done"], len(everything)) from None
     seconds = time.perf_counter() - started
     record.update(status="complete", seconds=round(seconds, 3), finished=_now(), updated=_now())
     _write_record(folder, record)
@@ -763,7 +787,10 @@ class SweepStatus:
         if self.damaged:
             lines.append(f"damaged    {', '.join(self.damaged)}: a table can no longer be read; "
                          f"a resume runs them again")
-        if self.done < self.total and not self.in_progress:
+        # (all sessions done but not combined - interrupted then, or its process gone - is
+        # finished by the same command, which combines them)
+        unfinished = self.done < self.total or not self.status.startswith("complete")
+        if unfinished and not self.in_progress:
             lines.append(f"to finish: {study_command()} run {self.folder / 'protocol.toml'} "
                          f"--run-dir {self.folder}")
         return "\n".join(lines)

@@ -236,7 +236,7 @@ def test_a_viewer_to_spawn_needs_a_display(tmp_path, capsys, monkeypatch):
     assert not list(tmp_path.iterdir())  # refused before a run folder was made
 
 
-def test_a_file_that_cannot_be_written_ends_in_one_line(tmp_path, capsys):
+def test_a_file_that_cannot_be_written_ends_in_one_line(tmp_path, capsys, monkeypatch):
     occupied = tmp_path / "a-file"
     occupied.write_text("not a folder")
     # a folder option naming a file: said before any work
@@ -246,6 +246,13 @@ def test_a_file_that_cannot_be_written_ends_in_one_line(tmp_path, capsys):
         assert main(command) == 2
         assert capsys.readouterr().err == (f"study: error: --out {occupied}: expected a folder "
                                            f"{what}, found a file\n")
+    # ... but --out is not looked at where --run-dir says where the run goes
+    (tmp_path / "here").mkdir()
+    (tmp_path / "here" / "runs").write_text("a file called runs")
+    monkeypatch.chdir(tmp_path / "here")
+    assert main(["run", "--run-dir", str(tmp_path / "mine"), "--experiments", "1", "--problems",
+                 "5", "--quiet", "--no-analyze"]) == 0
+    capsys.readouterr()
     # a folder that cannot be made: the system's words, with the path, in one line
     code = main(["run", "--out", str(occupied / "runs"), "--experiments", "1", "--problems",
                  "5", "--quiet", "--no-analyze"])
@@ -302,6 +309,15 @@ def test_export_writes_over_nothing_in_a_run_folder(tmp_path, capsys):
                      str(taken)])
         assert code == 2 and "that file holds what was recorded" in capsys.readouterr().err
         assert taken.read_bytes() == before
+    # nor through a link to a recorded file, whatever the link is called
+    for link, taken in ((tmp_path / "x.parquet", other / "sessions" / "none__000.events.parquet"),
+                        (tmp_path / "mine.events.csv", other / "run.json")):
+        link.symlink_to(taken)
+        before = taken.read_bytes()
+        assert main(["export", str(folder), "--session", "none__000", "--out", str(link)]) == 2
+        assert "that file holds what was recorded" in capsys.readouterr().err
+        assert taken.read_bytes() == before
+        link.unlink()
     # an --out named for another format than the one written: refused, nothing written
     victim = tmp_path / "mine.toml"
     victim.write_text("name = 'mine'\n")
@@ -313,10 +329,22 @@ def test_export_writes_over_nothing_in_a_run_folder(tmp_path, capsys):
         assert code == 2 and f"expected a name ending .{fmt} for --format {fmt}, found " \
             f"'{out.name}'" in err, err
     assert victim.read_text() == "name = 'mine'\n" and not (tmp_path / "x.parquet").exists()
-    # without --format, the format follows the --out name
+    # without --format, the format follows the --out name (in either case)
     assert main(["export", str(folder), "--session", "none__000", "--out",
                  str(tmp_path / "x.parquet")]) == 0
     assert len(pd.read_parquet(tmp_path / "x.parquet")) > 0
+    assert main(["export", str(folder), "--session", "none__000", "--out",
+                 str(tmp_path / "X.CSV")]) == 0
+    assert len(pd.read_csv(tmp_path / "X.CSV")) > 0
+    capsys.readouterr()
+    # a stream (a pipe, /dev/stdout) has no name to misread: the table alone goes down it
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    reader = subprocess.Popen(["cat", str(fifo)], stdout=subprocess.PIPE, text=True)
+    assert main(["export", str(folder), "--session", "none__000", "--out", str(fifo)]) == 0
+    assert reader.communicate(timeout=60)[0].startswith("session,seq,sim_time,")
+    captured = capsys.readouterr()
+    assert captured.out == "" and f"wrote {fifo}" in captured.err
     (folder / "analysis").mkdir(exist_ok=True)
     (folder / "analysis" / "mine.parquet").write_bytes(b"not recorded")
     assert main(["export", str(folder), "--session", "none__000", "--format", "parquet",
@@ -342,7 +370,18 @@ def test_run_options_beyond_what_a_protocol_may_hold_are_named(tmp_path, capsys)
 
 def test_a_run_too_short_for_the_summary_says_why_it_is_empty(tmp_path, capsys):
     assert main(["run", "--out", str(tmp_path), "--experiments", "1", "--problems", "1",
-                 "--quiet", "--no-analyze"]) == 0
+                 "--quiet"]) == 0  # (and its analysis, of a run with nothing to compare)
     out = capsys.readouterr().out
     assert "|---|---:|---:|---:|---:|---:|\n\n(no exploit problem yet: the summary is of the " \
            "exploit problems, every second one from problem 1)" in out, out
+    assert "Report and figures: " in out
+    claims = pd.read_csv(next(tmp_path.iterdir()) / "analysis" / "claims.csv").set_index("key")
+    assert claims.loc["error", "verdict"] == "not testable with this run"
+    # two problems, one experiment: an exploit problem to compare, but no test
+    assert main(["run", "--out", str(tmp_path / "two"), "--experiments", "1", "--problems", "2",
+                 "--quiet"]) == 0
+    claims = pd.read_csv(next((tmp_path / "two").iterdir()) / "analysis" / "claims.csv")
+    error = claims.set_index("key").loc["error"]
+    assert error["verdict"] == "not testable with this run"
+    assert "Not tested (fewer than two experiments): pre-10 over the first 1 exploit problems" \
+        in error["why"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import errno
 import json
 import multiprocessing
 import os
@@ -429,3 +430,54 @@ def _running(pid: int) -> bool:
     except (OSError, IndexError):
         return False
     return state != "Z"
+
+
+def test_an_interrupt_while_the_tables_are_combined_is_recorded(tmp_path, monkeypatch):
+    # Ctrl-C or a batch system's SIGTERM can land after the last session, while the run's
+    # tables are written: the run is then interrupted, not left 'running'.
+    import study.sweep as sweep
+
+    def interrupted(folder, protocol):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep, "_combine", interrupted)
+    folder = tmp_path / "run"
+    with pytest.raises(sweep.SweepInterrupted, match="stopped after 6 of 6 sessions"):
+        run_protocol(small_protocol(), run_dir=folder, progress=False)
+    status = sweep_status(folder)
+    assert status.status == "interrupted" and status.done == 6
+    assert f"to finish: study run {folder / 'protocol.toml'} --run-dir {folder}" in \
+        status.report()
+    monkeypatch.undo()
+    result = run_protocol(small_protocol(), run_dir=folder, progress=False)
+    assert result.skipped == 6 and sweep_status(folder).status == "complete"
+    assert "to finish" not in sweep_status(folder).report()
+
+
+def test_a_glance_at_the_lock_does_not_refuse_a_run_and_no_lock_is_no_failure(
+        tmp_path, monkeypatch, capsys):
+    import fcntl
+
+    import study.sweep as sweep
+
+    folder = tmp_path / "run"
+    run_protocol(small_protocol(), run_dir=folder, progress=False)
+    (folder / "sessions" / "b__001.parquet").unlink()
+    # a `study status` holding the lock for an instant as the resume starts: the run waits
+    with open(folder / sweep.LOCK_FILE) as glance:
+        fcntl.flock(glance, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        release = threading.Timer(0.2, fcntl.flock, (glance, fcntl.LOCK_UN))
+        release.start()
+        assert run_protocol(small_protocol(), run_dir=folder, progress=False).skipped == 5
+        release.join()
+    # a file system without locks (NFS without its lock daemon): warned, and the run goes on
+    def no_locks(handle, operation):
+        raise OSError(errno.ENOLCK, os.strerror(errno.ENOLCK))
+
+    monkeypatch.setattr(sweep.fcntl, "flock", no_locks)
+    other = tmp_path / "nolock"
+    assert run_protocol(small_protocol(), run_dir=other, progress=False).summary is not None
+    err = capsys.readouterr().err
+    assert f"study: {other / sweep.LOCK_FILE}: cannot lock it here (No locks available); " \
+           "running without the lock" in err, err
+    assert sweep_status(other).status == "complete" and sweep_status(other).in_progress is None

@@ -272,12 +272,16 @@ def _overwrites_a_record(files: SessionFiles, target: Path) -> bool:
     """Whether writing ``target`` would replace something recorded: any session's event table,
     a file of this session (``NAME.*``), a run folder's own files or its sessions' files - of
     any run folder, not only this session's; export's own default outputs excepted."""
-    if not target.is_file() or target.name.endswith(tuple(_EXPORT_SUFFIXES.values())):
+    if not target.is_file():
+        return False
+    # (what a link points at is what would be written over: every check is on that)
+    target = target.resolve()
+    if target.name.endswith(tuple(_EXPORT_SUFFIXES.values())):
         return False
     if target.name.endswith(TABLE_SUFFIX):
         return True
     folder = next(path.parent for path in (files.events, files.rrd) if path is not None)
-    target, folder = target.resolve(), folder.resolve()
+    folder = folder.resolve()
     if target.parent == folder and target.name.startswith(f"{files.name}."):
         return True
     if target.parent.name == "sessions" and _is_run_folder(target.parent.parent):
@@ -305,7 +309,7 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
         raise RunFolderError(f"session {files.name}: expected an event table "
                              f"({files.name}{TABLE_SUFFIX}), found none")
     if fmt is None:
-        fmt = "parquet" if out is not None and out.suffix == ".parquet" else "csv"
+        fmt = "parquet" if out is not None and out.suffix.lower() == ".parquet" else "csv"
     target = out or files.events.with_name(files.name + _EXPORT_SUFFIXES[fmt])
     if target.is_dir():
         raise RunFolderError(f"--out {target}: expected a file to write, found a folder")
@@ -315,7 +319,9 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
     if _overwrites_a_record(files, target):
         raise RunFolderError(f"--out {target}: that file holds what was recorded; expected a "
                              f"new file or an earlier export (nothing was written)")
-    if target.suffix != _FORMAT_SUFFIXES[fmt]:
+    # (a device or pipe, /dev/stdout say, is no file name to be misread)
+    stream = target.exists() and not target.is_file()
+    if not stream and target.suffix.lower() != _FORMAT_SUFFIXES[fmt]:
         raise RunFolderError(f"--out {target}: expected a name ending {_FORMAT_SUFFIXES[fmt]} "
                              f"for --format {fmt}, found '{target.name}' (nothing was written)")
     log = read_events(files.events)
