@@ -1,6 +1,7 @@
 """The timing of teaching against the teacher's load: the load model's part of ``study analyze``.
 
-For a run whose conditions differ in timing (none, pre, passive, anytime), budget and teacher:
+For a run whose conditions differ in timing (none, pre, passive, anytime), budget or teacher,
+passive or anytime teaching among them:
 
 * learning on the session clock: steps to food against simulated minutes;
 * load against performance, physical and mental separately;
@@ -42,9 +43,10 @@ LOAD_COLUMNS = ("teach_count", "teaching_trials", "input_events", "teaching_s", 
 
 
 def applies(run: Run, load: pd.DataFrame | None) -> bool:
-    """Whether the run compares timings of teaching on the clock."""
+    """Whether the run compares conditions of teaching on the clock: passive or anytime
+    teaching beside other timings, budgets or teachers (not a Table 1 run of pre-teaching)."""
     timings = {c.teaching.timing for c in run.protocol.conditions if c.name in run.conditions}
-    return load is not None and not load.empty and len(timings) > 1 and bool(
+    return load is not None and not load.empty and len(run.conditions) > 1 and bool(
         timings & {Timing.PASSIVE, Timing.ANYTIME})
 
 

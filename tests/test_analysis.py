@@ -256,3 +256,26 @@ def test_a_run_is_analysed_with_the_map_it_ran_on(tmp_path):
     with pytest.raises(RunFolderError, match=f"map file {woods}: expected the cells this run "
                                              f"started with \\(run.json\\), found others"):
         load_run(moved)
+
+
+def test_teachers_compared_at_one_timing_get_the_load_table(tmp_path):
+    # (a teacher comparison: one timing, two simulated persons; the table's teacher column is
+    # their labels, as docs/protocols.md says)
+    from study.teachers import HumanFactors
+    from study.teaching import TeacherConfig, TeacherKind
+
+    conditions = tuple(
+        Condition(name=f"anytime-{label}", teaching=TeachingConfig(
+            timing=Timing.ANYTIME, budget=10, teacher=TeacherConfig(
+                kind=TeacherKind.HUMAN, label=label, human=HumanFactors(lapse_rate=lapses))))
+        for label, lapses in (("steady", 0.02), ("lapsing", 0.3)))
+    protocol = Protocol(name="teachers", seed=5, experiments=2, problems=300,
+                        conditions=conditions)
+    folder = run_protocol(protocol, out=tmp_path, progress=False).folder
+    result = analyze(folder)
+    table = pd.read_csv(result.folder / "load_by_condition.csv").set_index("condition")
+    assert table.loc["anytime-steady", "teacher"] == "steady"
+    assert table.loc["anytime-lapsing", "teacher"] == "lapsing"
+    assert (table["interventions"] <= 10).all()
+    assert {"load_vs_performance.png", "pareto.png"} <= {p.name for p in result.figures}
+    assert "No target (no no-teaching condition" in result.report.read_text()
