@@ -151,7 +151,8 @@ def _exit_with_parent(parent: int, every_s: float = 1.0) -> None:
 
     A sweep killed outright (SIGKILL, the OOM killer) cannot stop its workers, and a worker
     whose result nobody reads blocks for ever on writing it. A daemon thread looks every
-    ``every_s`` whether the worker's parent is still the sweep (an orphan is handed to another).
+    ``every_s`` whether the worker's parent is still the sweep (an orphan is handed to another;
+    on Windows, where a process keeps its parent's id, the watch never fires).
     """
     def watch() -> None:
         while os.getppid() == parent:

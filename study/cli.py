@@ -17,7 +17,7 @@ import signal
 import sys
 from pathlib import Path
 
-from study.errors import (ConfigError, StudyError, os_error_text, study_command,
+from study.errors import (ConfigError, StudyError, os_error_text, study_hint,
                           traceback_wanted)
 
 DEFAULT_PROTOCOL = "quickstart"
@@ -266,7 +266,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if replay:
         shown = ", ".join(replay[:4]) + (f" and {len(replay) - 4} more" if len(replay) > 4 else "")
         print(f"Sessions to replay in the Rerun viewer ({shown}): "
-              f"{study_command()} replay {result.folder} --session {replay[-1]}")
+              f"{study_hint('replay', result.folder, '--session', replay[-1])}")
     if args.analyze:
         from analysis.report import analyze
 
@@ -444,8 +444,7 @@ def main(argv: list[str] | None = None) -> int:
         folder = getattr(exc, "folder", None)
         if folder is not None:  # a sweep: say how to pick it up again
             print(f"study: interrupted: {exc}; the finished ones are kept in {folder}; to "
-                  f"finish: {study_command()} run {folder / 'protocol.toml'} --run-dir "
-                  f"{folder}",
+                  f"finish: {study_hint('run', folder / 'protocol.toml', '--run-dir', folder)}",
                   file=sys.stderr)
         else:
             print("study: interrupted; what was recorded so far is kept", file=sys.stderr)

@@ -61,6 +61,12 @@ def study_command() -> str:
     return "study"
 
 
+def study_hint(*words: object) -> str:
+    """A ``study`` command line to print in a hint, each word quoted for the shell where it
+    needs it (a run folder with a space in its path)."""
+    return " ".join([study_command(), *(shlex.quote(str(word)) for word in words)])
+
+
 def os_error_text(exc: OSError) -> str:
     """An operating-system error in one line: the path(s), then the system's reason."""
     where = " -> ".join(str(name) for name in (exc.filename, exc.filename2) if name)

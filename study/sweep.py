@@ -50,7 +50,7 @@ from tqdm import tqdm
 from study.backends import Backend, BackendSpec, open_backend
 from study.display import missing_display
 from study.errors import (MapError, ProtocolError, RunFolderError, StudyError,
-                          os_error_text, study_command, traceback_wanted)
+                          os_error_text, study_hint, traceback_wanted)
 from study.protocol import Protocol, dump_protocol, load_protocol
 from study.recording.table import in_order
 from study.results import (
@@ -611,8 +611,8 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
                 raise
             raise RunFolderError(
                 f"{os_error_text(exc)}; the {record['sessions_done']} finished session(s) are "
-                f"kept in {folder}; to finish: {study_command()} run "
-                f"{folder / 'protocol.toml'} --run-dir {folder}") from None
+                f"kept in {folder}; to finish: "
+                f"{study_hint('run', folder / 'protocol.toml', '--run-dir', folder)}") from None
         except BaseException:
             record.update(status="interrupted", updated=_now())
             _write_record(folder, record)
@@ -791,8 +791,8 @@ class SweepStatus:
         # finished by the same command, which combines them)
         unfinished = self.done < self.total or not self.status.startswith("complete")
         if unfinished and not self.in_progress:
-            lines.append(f"to finish: {study_command()} run {self.folder / 'protocol.toml'} "
-                         f"--run-dir {self.folder}")
+            lines.append("to finish: " + study_hint("run", self.folder / "protocol.toml",
+                                                    "--run-dir", self.folder))
         return "\n".join(lines)
 
 

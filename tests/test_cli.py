@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from study.cli import main
-from study.errors import study_command
+from study.errors import study_command, study_hint
 
 
 def test_run_with_the_embedded_default(tmp_path, capsys):
@@ -97,6 +97,10 @@ def test_hints_name_the_study_command_as_it_can_be_typed_again(tmp_path, monkeyp
     assert study_command() == f"{sys.executable} -m study"
     monkeypatch.setattr(sys, "argv", ["/somewhere/my-analysis.py"])  # a script using the library
     assert study_command() == "study"
+    # a folder with a space in its path is quoted, so that the hint can be pasted as it is
+    assert study_hint("run", Path("/my runs/r1") / "protocol.toml", "--run-dir",
+                      Path("/my runs/r1")) == \
+        "study run '/my runs/r1/protocol.toml' --run-dir '/my runs/r1'"
     # the run's last line, as the installed command prints it
     monkeypatch.setenv("PATH", str(tmp_path))
     done = subprocess.run([script, "run", "--out", str(tmp_path), "--experiments", "1",
