@@ -69,6 +69,10 @@ try:
 except ImportError:  # (Windows: run folders are not locked)
     fcntl = None
 
+#: The lock file a ``study run`` holds while it writes into a run folder.
+LOCK_FILE = ".study-run.lock"
+#: Tries at the lock, 0.1 s apart, before a run is refused as another's.
+LOCK_TRIES = 5
 #: How often a session may lose its worker (a crash, a kill) before it counts as failed.
 MAX_WORKER_DEATHS = 3
 #: Seconds between updates of run.json while a sweep runs (``study status`` reads it).
@@ -456,12 +460,6 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
     with _run_lock(folder):
         return _run_into(folder, protocol, spec, replayed, progress=progress, viewer=viewer,
                          started=started)
-
-
-#: the lock file a ``study run`` holds while it writes into a run folder
-LOCK_FILE = ".study-run.lock"
-#: tries at the lock, 0.1 s apart, before a run is refused as another's
-LOCK_TRIES = 5
 
 
 @contextlib.contextmanager
