@@ -626,7 +626,8 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
         raise SweepFailed(
             f"{len(failures)} of {len(everything)} sessions failed:\n  {shown}{more}\n"
             f"the other {record['sessions_done']} are in {folder} (tracebacks in run.json); "
-            f"run again with --run-dir {folder} to retry the failed ones", failures, folder)
+            f"to retry the failed ones: "
+            f"{study_hint('run', folder / 'protocol.toml', '--run-dir', folder)}", failures, folder)
     try:
         summary = _combine(folder, protocol)
     except KeyboardInterrupt:  # (Ctrl-C or SIGTERM while the tables are combined)

@@ -98,7 +98,8 @@ def test_a_raising_session_is_reported_and_the_others_land(tmp_path, woods2):
     for experiment in range(3):
         assert f"b__00{experiment} (condition 'b', experiment {experiment}, seed 3): MapError: " \
                in message
-    assert f"run again with --run-dir {folder}" in message
+    assert message.endswith(f"to retry the failed ones: study run {folder / 'protocol.toml'} "
+                            f"--run-dir {folder}")
     assert info.value.exit_code == 1
     kept = sorted(p.name for p in (folder / "sessions").iterdir())
     # experiment 0 records in full: its Rerun file too (its journal became its Parquet table)
