@@ -87,10 +87,11 @@ def analyze(run_folder: Path, out: Path | None = None,
 
 
 def _cut_short(run: Run, cut: str = "This run was cut short") -> str:
-    done = run.record.get("sessions_done", "?")
-    total = run.record.get("sessions_total", "?")
-    return (f"{cut} ({done} of {total} sessions finished): the figures and numbers cover the "
-            f"finished sessions only.")
+    done, total = run.record.get("sessions_done"), run.record.get("sessions_total")
+    # (a live session's folder has no run.json to count sessions by)
+    counted = f" ({done} of {total} sessions finished)" if None not in (done, total) else ""
+    return (f"{cut}{counted}: the figures and numbers cover the finished sessions and "
+            f"problems only.")
 
 
 def _fmt(value: float, digits: int = 2) -> str:

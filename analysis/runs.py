@@ -73,6 +73,9 @@ def load_run(folder: Path) -> Run:
         parts = [_read(p) for p in sorted(sessions.glob("*.parquet")) if p.name.count(".") == 1]
         parts += [cut_session_problems(p)
                   for p in sorted(sessions.glob(f"*{JOURNAL_SUFFIX}"))]
+        live_journal = folder / f"session{JOURNAL_SUFFIX}"  # a live session's folder
+        if live_journal.is_file():
+            parts.append(cut_session_problems(live_journal))
         parts = [p for p in parts if len(p)]
         if not parts:
             raise RunFolderError(f"{folder}: expected problems.parquet or finished problems in "
@@ -96,14 +99,18 @@ def load_run(folder: Path) -> Run:
 
 def cut_session_problems(journal: Path) -> pd.DataFrame:
     """The finished problems of a session cut short, re-derived from its journal's
-    ``problem_end`` events (the same columns as a problems table)."""
-    name = journal.name.removesuffix(JOURNAL_SUFFIX)
-    condition, _, experiment = name.rpartition("__")
+    ``problem_end`` events (the same columns as a problems table). The condition and experiment
+    come from the session the events are stamped with (``CONDITION__EXP``: a live session's
+    journal is named ``session``), else from the journal's name."""
     events = read_events(journal).table.to_pandas()
+    stamped = events["session"].dropna().unique()
+    name = str(stamped[0]) if len(stamped) == 1 else journal.name.removesuffix(JOURNAL_SUFFIX)
+    condition, _, number = name.rpartition("__")
+    experiment = int(number)
     ends = events[events["kind"] == "problem_end"]
     frame = pd.DataFrame({
         "condition": condition,
-        "experiment": np.full(len(ends), int(experiment), dtype=np.int32),
+        "experiment": np.full(len(ends), experiment, dtype=np.int32),
         "problem": ends["problem"].to_numpy(np.int32),
         "phase": ends["detail"].to_numpy(),
         "steps": ends["steps"].to_numpy(np.int32),

@@ -317,10 +317,15 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 def _cmd_replay(args: argparse.Namespace) -> int:
     from study.recording.files import locate, open_viewer, read_rrd, screenshot, session_status
 
+    if args.screenshot is not None and args.screenshot.suffix.lower() != ".png":
+        # (the viewer writes PNG only, and fails late, leaving an empty file, on other names)
+        raise StudyError(f"--screenshot {args.screenshot}: expected a .png file name, found "
+                         f"'{args.screenshot.name}'")
     files = locate(_newest(args.session), args.name)
     if files.rrd is None:
         raise StudyError(f"session {files.name}: expected a Rerun recording ({files.name}.rrd), "
-                         f"found none (only full sessions record one: see [recording])")
+                         f"found none (full sessions record one unless [recording] rerun = "
+                         f"false: see [recording])")
     summary = read_rrd(files.rrd)
     print(session_status(files))
     if summary.truncated:

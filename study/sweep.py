@@ -806,6 +806,11 @@ def sweep_status(folder: Path) -> SweepStatus:
     if not protocol_file.is_file():
         raise RunFolderError(f"{folder}: expected a run folder with protocol.toml, found "
                              f"{'no such folder' if not folder.exists() else 'none'}")
+    if (folder / "session.json").is_file() and not (folder / "run.json").is_file():
+        raise RunFolderError(f"{folder}: expected a run folder of 'study run', found a live "
+                             f"session's folder (session.json: its status is there); study "
+                             f"replay, export and analyze take it, and 'study live ... "
+                             f"--from-part N' goes on with a participant's run")
     try:
         resolved = tomllib.loads(protocol_file.read_text())
         name = str(resolved["name"])

@@ -206,6 +206,22 @@ def test_a_live_session_without_a_display_is_refused(capsys, monkeypatch):
     assert "a live session needs a screen the participant can see" in capsys.readouterr().err
 
 
+def test_a_display_that_cannot_be_reached_is_refused_not_waited_on(tmp_path):
+    # DISPLAY names an X server that is not there: SDL falls back to a window nobody sees, and
+    # the session would wait for ever at its first screen. (A process of its own: SDL is set up
+    # once per process, and the tests' is the dummy driver.)
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("SDL_VIDEODRIVER", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")}
+    env.update(DISPLAY=":987", SDL_AUDIODRIVER="dummy")
+    done = subprocess.run([sys.executable, "-m", "study", "live", "protocols/live.toml",
+                           "--participant", "P01", "--out", str(tmp_path)], env=env,
+                          capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).parent.parent)
+    assert done.returncode == 2, done.stderr
+    assert "study: error: no display could be reached (DISPLAY=':987'" in done.stderr
+    assert "Traceback" not in done.stderr and not any(tmp_path.iterdir())
+
+
 def test_a_closed_stdout_ends_the_command_quietly(tmp_path):
     # `study ... | head`: the reader is gone before the command writes
     read, write = os.pipe()
@@ -389,3 +405,12 @@ def test_a_run_too_short_for_the_summary_says_why_it_is_empty(tmp_path, capsys):
     assert error["verdict"] == "not testable with this run"
     assert "Not tested (fewer than two experiments): pre-10 over the first 1 exploit problems" \
         in error["why"]
+
+
+def test_a_screenshot_is_named_png_before_anything_runs(tmp_path, capsys):
+    # (the viewer writes PNG only: another name failed late, with an empty file left)
+    for name in ("shot.jpg", "shot"):
+        assert main(["replay", str(tmp_path), "--screenshot", str(tmp_path / name)]) == 2
+        assert capsys.readouterr().err == (f"study: error: --screenshot {tmp_path / name}: "
+                                           f"expected a .png file name, found '{name}'\n")
+        assert not (tmp_path / name).exists()

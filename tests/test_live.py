@@ -139,7 +139,7 @@ def live_run(tmp_path_factory):
 
 
 
-def test_each_condition_is_a_session_folder_with_its_record(live_run):
+def test_each_condition_is_a_session_folder_with_its_record(live_run, capsys):
     folders, _ = live_run
     assert [f.name.split("__")[:3] for f in folders] == [["P2", "live-test", "pre"],
                                                          ["P2", "live-test", "passive"]]
@@ -152,6 +152,10 @@ def test_each_condition_is_a_session_folder_with_its_record(live_run):
         assert not record["quit"]
         assert record["tlx"]["ratings"]["mental demand"] == 60
         assert record["tlx"]["ratings"]["physical demand"] == 45
+    # `study status` is for run folders: a session folder is named as what it is
+    assert main(["status", str(folders[0])]) == 2
+    assert f"{folders[0]}: expected a run folder of 'study run', found a live session's " \
+           "folder (session.json" in capsys.readouterr().err
 
 
 def test_pre_teaching_trials_are_taught_by_the_hat_then_the_robot_goes_on(live_run):
@@ -229,6 +233,12 @@ def test_conditions_are_counterbalanced_by_a_balanced_latin_square():
     assert participant_number("P07") == 7
     with pytest.raises(StudyError, match="expected an ID with a number in it"):
         participant_number("anna")
+    # an ID names the session folders: nothing that would leave --out, or a space
+    for outside in ("../../P9", "P01/../x1", "P 01", "/tmp/P1", "P1..", ".P1"):
+        with pytest.raises(StudyError, match="expected an ID of letters, digits, '.', '_' or "
+                                             "'-'"):
+            participant_number(outside)
+    assert participant_number("P-07_b.2") == 2
 
 
 def test_the_live_command_runs_until_the_person_quits(tmp_path, capsys):

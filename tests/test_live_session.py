@@ -18,10 +18,12 @@ import textwrap
 import time
 from pathlib import Path
 
+import pandas as pd
 import pygame
 import pytest
 import simpy
 
+from analysis.report import analyze
 from study.ics import kernels as K
 from study.live.app import FRAME_S, STALL_S, LiveSession, run_live
 from study.protocol import parse_protocol
@@ -603,6 +605,13 @@ def test_a_kill_in_the_full_speed_part_keeps_what_was_done(tmp_path):
     ends = collections.Counter(events.loc[events["kind"] == "problem_end", "detail"])
     assert ends["teach"] == 1
     assert ends["explore"] + ends["exploit"] >= 10, ends
+    # its analysis reads the finished problems back from the journal, as for a killed sweep
+    result = analyze(folder, tmp_path / "analysis")
+    problems = pd.read_csv(result.folder / "summary.csv")
+    assert problems["condition"].tolist() == [record["condition"]]
+    report = result.report.read_text()
+    assert "**This run was cut short**: the figures and numbers cover the finished sessions" \
+        in report
 
 
 def autonomous_ends(journal: Path) -> int:

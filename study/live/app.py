@@ -83,8 +83,17 @@ class LiveEnvironment(simpy.rt.RealtimeEnvironment):
         return super().step()
 
 
+#: A participant ID becomes part of folder names: letters, digits, '.', '_', '-' (as protocol
+#: names), starting with a letter or digit - no '/', '..' or space to leave --out by.
+_PARTICIPANT = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,39}")
+
+
 def participant_number(participant: str) -> int:
     """The number in a participant ID (``P07`` -> 7); it sets the order of the conditions."""
+    if not _PARTICIPANT.fullmatch(participant) or ".." in participant:
+        raise StudyError(f"--participant '{participant}': expected an ID of letters, digits, "
+                         f"'.', '_' or '-' (at most 40, starting with a letter or digit; it "
+                         f"names the session folders), e.g. P07")
     digits = re.findall(r"\d+", participant)
     if not digits:
         raise StudyError(f"--participant '{participant}': expected an ID with a number in it "
@@ -705,10 +714,21 @@ def run_live(protocol: Protocol, participant: str, out: Path, *, speed: float = 
         raise StudyError(f"{why}: a live session needs a screen the participant can see; run "
                          f"it at a desktop session")
     os.environ.setdefault("SDL_JOYSTICK_ALLOW_BACKGROUND_EVENTS", "1")
+    import pygame
+
     from study.live.window import Window
 
     order = participant_order(protocol, participant, from_part)
     window = Window(f"ics-study: {protocol.name}, participant {participant}")
+    shown_by = pygame.display.get_driver()
+    if shown_by in ("offscreen", "dummy") and "SDL_VIDEODRIVER" not in os.environ:
+        # a display is named (DISPLAY, WAYLAND_DISPLAY) but SDL could not reach it, and fell
+        # back to a window nobody sees: the session would wait for ever
+        window.close()
+        raise StudyError(f"no display could be reached (DISPLAY={os.environ.get('DISPLAY')!r}, "
+                         f"WAYLAND_DISPLAY={os.environ.get('WAYLAND_DISPLAY')!r}; SDL fell back "
+                         f"to its {shown_by} driver): a live session needs a screen the "
+                         f"participant can see; run it at a desktop session")
     controls = Controls(protocol.live.input)
     controls.joysticks.open_present()
     folders: list[Path] = []
