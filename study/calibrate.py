@@ -899,8 +899,11 @@ def _fit_attention(parts: list[Attention], warnings: list[str]):
     went_away = seen.to_away + int(((hidden[:, 0] == 1) & (hidden[:, 1] == 0)).sum())
     came_back = seen.to_watching + int(((hidden[:, 0] == 0) & (hidden[:, 1] == 1)).sum())
     if went_away == 0 and seen.away_s == 0.0:
-        return ([Fit("attention", "always watching", 0,
-                     f"never looked away in {seen.watching_s:.0f} s seen")], math.inf, 0.0, True)
+        # (what a fit would give too, but from no change of attention at all: as the rule for
+        # too few changes says, the default is kept, and the teacher file says so)
+        return ([Fit("attention", "kept always watching (default)", 0,
+                     f"never looked away in {seen.watching_s:.0f} s seen (need {MIN_SPELLS} "
+                     f"changes each way to fit)")], math.inf, 0.0, False)
     if went_away < MIN_SPELLS or came_back < MIN_SPELLS:
         return ([Fit("attention", "kept always watching (default)", went_away,
                      f"too few changes of attention (need {MIN_SPELLS} each way)")],

@@ -172,6 +172,11 @@ def test_a_short_session_keeps_the_default_vigilance_drop_and_fits_lapses_under_
     assert result.factors.lapse_rate == pytest.approx(0.1, abs=0.04)
     assert "kept 0.15 (default)" in result.report()
     assert "under the default vigilance drop" in result.report()
+    # the person never looked away: no change of attention to fit, so the default is kept
+    # (the same values) and the teacher file says so, not "fitted"
+    assert not {"watch_mean_s", "away_mean_s"} & result.fitted
+    assert "kept always watching (default)" in result.report()
+    assert "# default, not fitted" in result.toml("p").split("watch_mean_s = ")[1].split("\n")[0]
 
 
 def test_whole_reaction_times_give_the_maximum_likelihood_log_sd(tmp_path):

@@ -414,3 +414,20 @@ def test_a_screenshot_is_named_png_before_anything_runs(tmp_path, capsys):
         assert capsys.readouterr().err == (f"study: error: --screenshot {tmp_path / name}: "
                                            f"expected a .png file name, found '{name}'\n")
         assert not (tmp_path / name).exists()
+
+
+def test_a_viewer_that_fails_at_once_is_an_error(tmp_path, capsys, monkeypatch):
+    # DISPLAY names an X server that is not there: the real Rerun viewer ends at once with its
+    # own error, and replay says so with exit 2 instead of 'opened'.
+    assert main(["run", "--out", str(tmp_path), "--experiments", "1", "--problems", "10",
+                 "--quiet", "--no-analyze"]) == 0
+    folder = next(tmp_path.iterdir())
+    capsys.readouterr()
+    for name in ("WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("DISPLAY", ":987")
+    monkeypatch.setattr(sys, "platform", "linux")
+    assert main(["replay", str(folder)]) == 2
+    captured = capsys.readouterr()
+    assert "study: error: the Rerun viewer could not open " in captured.err, captured.err
+    assert "opened" not in captured.out

@@ -201,14 +201,32 @@ def viewer_command() -> list[str]:
     return [found] if found else [sys.executable, "-m", "rerun"]
 
 
+#: How long a viewer just started is watched for failing at once (no window, no display).
+VIEWER_START_S = 3.0
+
+
 def open_viewer(rrd: Path) -> subprocess.Popen:
-    """Open a recording in the Rerun viewer (a separate window; returns at once)."""
+    """Open a recording in the Rerun viewer (a separate window).
+
+    Returns once the viewer has shown it: it handed the recording to a viewer already open
+    (and ended), or is still running after :data:`VIEWER_START_S`; a viewer that fails at once
+    (a display it cannot reach, say) is an error.
+    """
     why = missing_display()
     if why is not None:
         raise RunFolderError(f"{why}: the Rerun viewer cannot open a window for {rrd}; render "
                              f"it headless with --screenshot FILE.png (xvfb-run), check it with "
                              f"--check, or open it on a machine with a display: rerun {rrd.name}")
-    return subprocess.Popen([*viewer_command(), str(rrd)])
+    viewer = subprocess.Popen([*viewer_command(), str(rrd)])
+    try:
+        code = viewer.wait(timeout=VIEWER_START_S)
+    except subprocess.TimeoutExpired:
+        return viewer  # (its window is open)
+    if code != 0:
+        raise RunFolderError(f"the Rerun viewer could not open {rrd} (it ended with exit code "
+                             f"{code}, its own message above); render it headless with "
+                             f"--screenshot FILE.png, or check it with --check")
+    return viewer
 
 
 def screenshot(rrd: Path, png: Path, *, size: str = "1200x760", timeout_s: float = 180.0) -> Path:
