@@ -373,7 +373,40 @@ def _cmd_live(args: argparse.Namespace) -> int:
                        from_part=args.from_part)
     for folder in folders:
         print(f"session: {folder}")
+    ended = live_ended_early(args.protocol, args.participant, args.from_part, len(order),
+                             folders)
+    if ended:
+        print(ended)
     return 0
+
+
+def live_ended_early(protocol: str, participant: str, from_part: int, parts: int,
+                     folders: list[Path]) -> str | None:
+    """Where a live run that ended early (the person quit) ended, and the command that goes
+    on from there; None for a run that did all its parts."""
+    last = from_part + len(folders) - 1  # the last part a session was started for
+    cut = bool(folders) and _live_status(folders[-1]) != "complete"
+    if not cut and last >= parts:
+        return None
+
+    def go_on(part: int) -> str:
+        return study_hint("live", protocol, "--participant", participant, "--from-part", part)
+
+    if not folders:
+        return f"the run ended before part {from_part} began; to go on: {go_on(from_part)}"
+    if cut:
+        return (f"the run ended in part {last} of {parts}, cut short; to run it again and go on: "
+                f"{go_on(last)}" + (f"; to go on after it: {go_on(last + 1)}"
+                                    if last < parts else ""))
+    return f"the run ended after part {last} of {parts}; to go on: {go_on(last + 1)}"
+
+
+def _live_status(folder: Path) -> str | None:
+    """A live session's status in its session.json (None: none to read)."""
+    try:
+        return json.loads((folder / "session.json").read_text()).get("status")
+    except (OSError, ValueError):
+        return None
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:

@@ -11,12 +11,13 @@ os.environ.setdefault("SDL_JOYSTICK_ALLOW_BACKGROUND_EVENTS", "1")
 
 import collections
 import json
+from pathlib import Path
 
 import numpy as np
 import pygame
 import pytest
 
-from study.cli import main
+from study.cli import live_ended_early, main
 from study.errors import StudyError
 from study.live.app import LiveSession, condition_order, participant_number, run_live
 from study.live.window import CUE
@@ -247,13 +248,37 @@ def test_the_live_command_runs_until_the_person_quits(tmp_path, capsys):
     pygame.init()
     pygame.event.post(pygame.event.Event(pygame.QUIT))
     assert main(["live", str(path), "--participant", "P1", "--out", str(tmp_path / "out")]) == 0
-    assert "participant P1: parts in order passive, pre" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "participant P1: parts in order passive, pre" in out
+    # it ended before anything ran: the command says how to go on (docs/live.md: --from-part)
+    assert out.rstrip().endswith(f"the run ended before part 1 began; to go on: study live "
+                                 f"{path} --participant P1 --from-part 1"), out
     assert main(["live", str(path), "--participant", "nobody"]) == 2
     assert "expected an ID with a number in it" in capsys.readouterr().err
     assert main(["live", str(path), "--participant", "P1", "--from-part", "3"]) == 2
     said = capsys.readouterr()
     assert "--from-part: expected a part from 1 to 2 (the protocol has 2 conditions), " \
            "found 3" in said.err and "parts in order" not in said.out
+
+
+def test_a_run_that_ended_early_says_how_to_go_on(tmp_path):
+    def session(name: str, status: str) -> Path:
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "session.json").write_text(json.dumps({"status": status}))
+        return folder
+
+    done, quit_ = session("one", "complete"), session("two", "quit")
+    hint = "study live p.toml --participant P3 --from-part"
+    assert live_ended_early("p.toml", "P3", 1, 3, [done, session("x", "complete"),
+                                                   session("y", "complete")]) is None
+    assert live_ended_early("p.toml", "P3", 1, 3, [done]) == \
+        f"the run ended after part 1 of 3; to go on: {hint} 2"
+    assert live_ended_early("p.toml", "P3", 2, 3, [quit_]) == (
+        f"the run ended in part 2 of 3, cut short; to run it again and go on: {hint} 2; to go "
+        f"on after it: {hint} 3")
+    assert live_ended_early("p.toml", "P3", 3, 3, [quit_]) == \
+        f"the run ended in part 3 of 3, cut short; to run it again and go on: {hint} 3"
 
 
 def test_the_shipped_live_protocol_is_for_people_only(tmp_path, capsys):
