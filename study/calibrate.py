@@ -522,6 +522,7 @@ def calibrate(paths: list[Path]) -> Calibration:
     if not paths:
         raise StudyError("calibrate: expected at least one recorded session, found none")
     samples, notes, protocols = [], [], {}
+    teachers: dict[str, list[str]] = {}  # teacher -> the conditions of its sessions
     for path in paths:
         files = locate(path)
         if files.events is None:
@@ -536,11 +537,20 @@ def calibrate(paths: list[Path]) -> Calibration:
         if condition is None:
             notes.append(f"{why}: timing read from the events, patience from the misses, "
                          f"audible cues not recognised, move errors not counted")
+        elif condition.teaching.timing is not Timing.NONE:
+            teachers.setdefault(condition.teaching.teacher.name, []).append(condition.name)
         samples.append(session_samples(events, condition))
-    return _fit(samples, len(paths), list(dict.fromkeys(notes)))
+    pooled = []
+    if len(teachers) > 1:  # (a run folder stands for all its sessions: all its teachers)
+        pooled.append("the sessions were taught by " + ", ".join(
+            f"{name} ({', '.join(dict.fromkeys(conditions))})"
+            for name, conditions in teachers.items()) + ": they are fitted as one person; "
+            "give the sessions of one teacher to fit that one")
+    return _fit(samples, len(paths), list(dict.fromkeys(notes)), pooled)
 
 
-def _fit(samples: list[SessionSamples], sessions: int, notes: list[str]) -> Calibration:
+def _fit(samples: list[SessionSamples], sessions: int, notes: list[str],
+         warnings: list[str] | None = None) -> Calibration:
     reactions = np.concatenate([s.reactions for s in samples])
     watched = Requests.concat([s.watched for s in samples])
     heard = Requests.concat([s.heard for s in samples])
@@ -549,7 +559,7 @@ def _fit(samples: list[SessionSamples], sessions: int, notes: list[str]) -> Cali
         for why, count in s.left_out.items():
             left_out[why] = left_out.get(why, 0) + count
     notes += [f"left out: {count} {why}" for why, count in sorted(left_out.items())]
-    fits, warnings, fitted = [], [], set()
+    fits, warnings, fitted = [], list(warnings or []), set()
     model = _ReactionModel.choose(reactions, watched, heard)
     n_reactions = model.reaction_count
     if n_reactions < MIN_REACTIONS:

@@ -43,8 +43,9 @@ SLOW = HumanFactors(rt_median_s=1.0, rt_log_sd=0.5, lapse_rate=0.1, vigilance_dr
 
 def _generate(out, human: HumanFactors, *, seed: int, experiments: int, available_s: float,
               problems: int, patience_s: float, timing: Timing = Timing.PASSIVE,
-              cue: CueKind = CueKind.VISUAL, trials: int = 0):
-    teaching = dict(timing=timing, teacher=TeacherConfig(kind=TeacherKind.HUMAN, human=human))
+              cue: CueKind = CueKind.VISUAL, trials: int = 0, label: str = ""):
+    teaching = dict(timing=timing, teacher=TeacherConfig(kind=TeacherKind.HUMAN, human=human,
+                                                         label=label))
     if timing is Timing.PASSIVE:
         teaching.update(budget=100_000, trigger=Trigger.ALWAYS, patience_s=patience_s, cue=cue)
     elif timing is Timing.ANYTIME:
@@ -177,6 +178,18 @@ def test_a_short_session_keeps_the_default_vigilance_drop_and_fits_lapses_under_
     assert not {"watch_mean_s", "away_mean_s"} & result.fitted
     assert "kept always watching (default)" in result.report()
     assert "# default, not fitted" in result.toml("p").split("watch_mean_s = ")[1].split("\n")[0]
+
+
+def test_sessions_of_several_teachers_are_fitted_as_one_with_a_warning(tmp_path):
+    folders = [_generate(tmp_path / label, SLOW, seed=seed, experiments=2, available_s=600.0,
+                         problems=300, patience_s=3.0, label=label)
+               for seed, label in ((5, "anna"), (6, "ben"))]
+    result = calibrate(_sessions(folders[0]) + _sessions(folders[1]))
+    assert ("the sessions were taught by anna (gen-passive), ben (gen-passive): they are "
+            "fitted as one person; give the sessions of one teacher to fit that one") in \
+        result.warnings
+    assert "# warning: the sessions were taught by anna" in result.toml("both")
+    assert not any("taught by" in w for w in calibrate(_sessions(folders[0])).warnings)
 
 
 def test_whole_reaction_times_give_the_maximum_likelihood_log_sd(tmp_path):
