@@ -281,6 +281,13 @@ def test_a_run_that_ended_early_says_how_to_go_on(tmp_path):
         f"the run ended in part 3 of 3, cut short; to run it again and go on: {hint} 3"
 
 
+def test_a_protocol_with_nothing_to_teach_is_not_run_live(capsys):
+    assert main(["live", "protocols/woods2-xcs.toml", "--participant", "P1"]) == 2
+    err = capsys.readouterr().err
+    assert "expected a condition in which the person teaches (pre, passive or anytime), " \
+           "found only 'none'" in err, err
+
+
 def test_the_shipped_live_protocol_is_for_people_only(tmp_path, capsys):
     from study.protocol import load_protocol
 
