@@ -213,7 +213,12 @@ def _quiet_dask() -> None:
     """The sweep stops early (Ctrl-C, a failure) and says so itself: closing the client with
     results still on the way makes Dask's event loop log closed-stream tracebacks (through
     tornado's logger, from its own thread), which would bury that message."""
-    for name in ("distributed", "tornado", "asyncio"):
+    # Every logger of theirs, not only the top ones: Dask's logging config gives some children
+    # levels of their own (tornado.application: error), which a parent's level does not reach.
+    families = ("distributed", "tornado", "asyncio")
+    names = [name for name in list(logging.root.manager.loggerDict)
+             if name.split(".")[0] in families]
+    for name in {*families, *names}:
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
 

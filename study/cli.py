@@ -359,6 +359,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 def _cmd_live(args: argparse.Namespace) -> int:
     from study.live.app import run_live
     from study.protocol import load_protocol
+    from study.teaching import Timing
 
     protocol = load_protocol(args.protocol)
     if not args.speed > 0:
@@ -366,6 +367,10 @@ def _cmd_live(args: argparse.Namespace) -> int:
     from study.live.app import participant_order
 
     order = participant_order(protocol, args.participant, args.from_part)
+    if all(c.teaching.timing is Timing.NONE for c in protocol.conditions):
+        # (a block of watching only can be meant - a baseline - but is easily a wrong file)
+        print(f"study: note: no condition of '{protocol.name}' asks the person to teach: they "
+              f"watch the robot learn alone, then answer the questionnaire", file=sys.stderr)
     names = ", ".join(protocol.conditions[i].name for i in order)
     print(f"participant {args.participant}: parts in order {names}"
           + (f" (from part {args.from_part})" if args.from_part != 1 else ""))

@@ -240,3 +240,17 @@ def test_a_local_cluster_started_without_the_spawn_guard_says_so(tmp_path):
     assert done.returncode != 0
     assert "the local Dask cluster could not start its workers" in done.stderr
     assert "start the sweep under 'if __name__ == \"__main__\":'" in done.stderr
+
+
+def test_quieting_dask_reaches_the_loggers_its_config_sets_apart():
+    # Dask's logging config gives tornado.application a level of its own (error): quieting the
+    # parent 'tornado' left it logging closed-stream tracebacks as an interrupted sweep closed.
+    import logging
+
+    import distributed  # noqa: F401  (its import applies that logging config)
+
+    from study.backends import _quiet_dask
+
+    _quiet_dask()
+    for name in ("tornado.application", "distributed.client", "distributed.comm", "asyncio"):
+        assert logging.getLogger(name).getEffectiveLevel() == logging.CRITICAL, name

@@ -248,8 +248,18 @@ def test_the_live_command_runs_until_the_person_quits(tmp_path, capsys):
     pygame.init()
     pygame.event.post(pygame.event.Event(pygame.QUIT))
     assert main(["live", str(path), "--participant", "P1", "--out", str(tmp_path / "out")]) == 0
-    out = capsys.readouterr().out
+    said = capsys.readouterr()
+    out = said.out
     assert "participant P1: parts in order passive, pre" in out
+    assert "no condition" not in said.err  # (the note is for protocols with nothing to teach)
+    watching = tmp_path / "watch.toml"
+    watching.write_text('name = "watch"\nproblems = 20\n[[conditions]]\nname = "alone"\n')
+    pygame.init()  # (the run before closed the window)
+    pygame.event.post(pygame.event.Event(pygame.QUIT))
+    assert main(["live", str(watching), "--participant", "P1", "--out",
+                 str(tmp_path / "out2")]) == 0
+    assert ("study: note: no condition of 'watch' asks the person to teach: they watch the "
+            "robot learn alone, then answer the questionnaire") in capsys.readouterr().err
     # it ended before anything ran: the command says how to go on (docs/live.md: --from-part)
     assert out.rstrip().endswith(f"the run ended before part 1 began; to go on: study live "
                                  f"{path} --participant P1 --from-part 1"), out
@@ -279,13 +289,6 @@ def test_a_run_that_ended_early_says_how_to_go_on(tmp_path):
         f"on after it: {hint} 3")
     assert live_ended_early("p.toml", "P3", 3, 3, [quit_]) == \
         f"the run ended in part 3 of 3, cut short; to run it again and go on: {hint} 3"
-
-
-def test_a_protocol_with_nothing_to_teach_is_not_run_live(capsys):
-    assert main(["live", "protocols/woods2-xcs.toml", "--participant", "P1"]) == 2
-    err = capsys.readouterr().err
-    assert "expected a condition in which the person teaches (pre, passive or anytime), " \
-           "found only 'none'" in err, err
 
 
 def test_the_shipped_live_protocol_is_for_people_only(tmp_path, capsys):

@@ -691,11 +691,6 @@ def confirm_screen(window, controls: Controls, title: str, lines: list[str], dri
 def participant_order(protocol: Protocol, participant: str, from_part: int = 1) -> list[int]:
     """The participant's order of the protocol's conditions (indices), checking that the run
     can start at part ``from_part``."""
-    if all(c.teaching.timing is Timing.NONE for c in protocol.conditions):
-        # (a participant would watch the robot for the whole protocol, then rate their load)
-        raise StudyError(f"protocol '{protocol.name}': expected a condition in which the person "
-                         f"teaches (pre, passive or anytime), found only 'none' - a live "
-                         f"session is for a person; run it with 'study run'")
     order = condition_order(len(protocol.conditions), participant_number(participant))
     if not 1 <= from_part <= len(order):
         raise StudyError(f"--from-part: expected a part from 1 to {len(order)} (the protocol "
