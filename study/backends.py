@@ -195,7 +195,11 @@ def _dask(spec: BackendSpec) -> Iterator[Backend]:
                                  f"there ({exc}); start one with 'dask scheduler', or check "
                                  f"the address") from None
             name = f"Dask cluster at {spec.cluster}"
-        with _quiet_dask_on_interrupt(), client:  # (the handler also covers the close)
+        # Ctrl-C cancels the client's pending calls on its way out, and Dask's event loop
+        # thread logs the streams closed by that at once - before the sweep's own handler could
+        # quiet it: a SIGINT handler quiets first, then raises as Python would (it also covers
+        # the close).
+        with interrupt_on(signal.SIGINT, before=_quiet_dask), client:
             _check_workers(client, spec.cluster_option)
             slots = _DaskSlots(client)
             try:
@@ -220,17 +224,6 @@ def _quiet_dask() -> None:
              if name.split(".")[0] in families]
     for name in {*families, *names}:
         logging.getLogger(name).setLevel(logging.CRITICAL)
-
-
-def _quiet_dask_on_interrupt():
-    """Quiet Dask's loggers as Ctrl-C arrives, before the interrupt unwinds the sweep.
-
-    The KeyboardInterrupt cancels the client's pending calls on its way out, and Dask's event
-    loop thread logs the streams closed by that at once - before the sweep's own handler (see
-    :func:`_quiet_dask`) could quiet it. A SIGINT handler quiets first, then raises as Python
-    would.
-    """
-    return interrupt_on(signal.SIGINT, before=_quiet_dask)
 
 
 @contextmanager

@@ -345,12 +345,11 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from study.recording.files import export_events, locate, session_status
+    from study.recording.files import export_events, is_stream, locate, session_status
 
     files = locate(_newest(args.session), args.name)
     # written to a stream (--out /dev/stdout, a pipe): what is said goes beside it, to stderr
-    streamed = args.out is not None and args.out.exists() and not args.out.is_file()
-    said = sys.stderr if streamed else sys.stdout
+    said = sys.stderr if args.out is not None and is_stream(args.out) else sys.stdout
     print(session_status(files), file=said)
     print(f"wrote {export_events(files, args.format, args.out)}", file=said)
     return 0

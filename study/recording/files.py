@@ -315,6 +315,12 @@ def _is_run_folder(folder: Path) -> bool:
 _FORMAT_SUFFIXES = {"csv": ".csv", "parquet": ".parquet"}
 
 
+def is_stream(path: Path) -> bool:
+    """Whether ``path`` is something written through rather than a file: a device or a pipe
+    (``/dev/stdout``, a named pipe)."""
+    return path.exists() and not path.is_file() and not path.is_dir()
+
+
 def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None = None) -> Path:
     """Write the session's event table as CSV or Parquet; return where.
 
@@ -338,8 +344,7 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
         raise RunFolderError(f"--out {target}: that file holds what was recorded; expected a "
                              f"new file or an earlier export (nothing was written)")
     # (a device or pipe, /dev/stdout say, is no file name to be misread)
-    stream = target.exists() and not target.is_file()
-    if not stream and target.suffix.lower() != _FORMAT_SUFFIXES[fmt]:
+    if not is_stream(target) and target.suffix.lower() != _FORMAT_SUFFIXES[fmt]:
         raise RunFolderError(f"--out {target}: expected a name ending {_FORMAT_SUFFIXES[fmt]} "
                              f"for --format {fmt}, found '{target.name}' (nothing was written)")
     log = read_events(files.events)
