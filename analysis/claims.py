@@ -186,6 +186,9 @@ def _error_claim(run: Run, baseline: str, teaching: list[tuple[str, int]]) -> Cl
                 untested.append((name, label, relative))
             elif abs(relative) >= VISIBLE_ERROR_CHANGE:
                 (large if p < SIGNIFICANCE else unconfirmed).append((name, label, relative))
+    def listed(changes: list[tuple[str, str, float]]) -> str:
+        return ", ".join(f"{n} over the {w} ({r:+.0%})" for n, w, r in changes)
+
     whole_large = [x for x in large if x[1] == "whole run"]
     if whole_large:
         verdict = NOT_REPRODUCED
@@ -201,12 +204,10 @@ def _error_claim(run: Run, baseline: str, teaching: list[tuple[str, int]]) -> Cl
            f"{VISIBLE_ERROR_CHANGE:.0%} that is also significant (paired t-test, two-sided, "
            f"p < {SIGNIFICANCE}), against no teaching; a change as large that is not "
            f"significant is one this run can neither confirm nor rule out. "
-           + ("No condition shows one." if not large else "Visible: " + ", ".join(
-               f"{n} over the {w} ({r:+.0%})" for n, w, r in large) + ".")
-           + ("" if not unconfirmed else " As large, not confirmed: " + ", ".join(
-               f"{n} over the {w} ({r:+.0%})" for n, w, r in unconfirmed) + ".")
-           + ("" if not untested else " Not tested (fewer than two experiments): " + ", ".join(
-               f"{n} over the {w} ({r:+.0%})" for n, w, r in untested) + "."))
+           + ("No condition shows one." if not large else f"Visible: {listed(large)}.")
+           + (f" As large, not confirmed: {listed(unconfirmed)}." if unconfirmed else "")
+           + (f" Not tested (fewer than two experiments): {listed(untested)}." if untested
+              else ""))
     return Claim("error", _TEXTS["error"], "; ".join(parts), verdict, why)
 
 
