@@ -356,7 +356,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_live(args: argparse.Namespace) -> int:
-    from study.live.app import run_live
+    from study.backends import interrupt_on
+    from study.live.app import LiveInterrupted, run_live
     from study.protocol import load_protocol
     from study.teaching import Timing
 
@@ -373,14 +374,22 @@ def _cmd_live(args: argparse.Namespace) -> int:
     names = ", ".join(protocol.conditions[i].name for i in order)
     print(f"participant {args.participant}: parts in order {names}"
           + (f" (from part {args.from_part})" if args.from_part != 1 else ""))
-    folders = run_live(protocol, args.participant, args.out, speed=args.speed,
-                       from_part=args.from_part)
+    interrupted = None
+    # SIGTERM (a session ended from another terminal) stops it as Ctrl-C does
+    with interrupt_on(signal.SIGTERM):
+        try:
+            folders = run_live(protocol, args.participant, args.out, speed=args.speed,
+                               from_part=args.from_part)
+        except LiveInterrupted as exc:
+            folders, interrupted = exc.folders, exc
     for folder in folders:
         print(f"session: {folder}")
     ended = live_ended_early(args.protocol, args.participant, args.from_part, len(order),
                              folders)
     if ended:
         print(ended)
+    if interrupted is not None:
+        raise interrupted  # (said as every interrupted command says it)
     return 0
 
 

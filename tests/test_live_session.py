@@ -622,3 +622,83 @@ def autonomous_ends(journal: Path) -> int:
     details = events.column("detail").to_pylist()
     return sum(k == "problem_end" and d in ("explore", "exploit")
                for k, d in zip(kinds, details))
+
+
+def test_ctrl_c_in_a_session_keeps_what_it_recorded(tmp_path):
+    """Ctrl-C at the experimenter's terminal mid-session: the run stops, and the session's
+    tables and record are written as for a quit, status 'interrupted' (before, its events still
+    in memory were lost and session.json stayed 'running')."""
+    from study.live.app import LiveInterrupted
+
+    def interrupt_later(s):
+        if s.scheduler.world.steps >= 3 or s.scheduler.taught >= 1:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(LiveInterrupted) as raised:
+        run_live(protocol(ANYTIME, problems=50), "P1", tmp_path, speed=20.0,
+                 driver=in_session(interrupt_later))
+    [folder] = raised.value.folders
+    record = json.loads((folder / "session.json").read_text())
+    assert record["status"] == "interrupted" and record["finished"] is not None
+    assert record["quit"] is False and record["tlx"] is None
+    events = events_of(folder)
+    assert (events["kind"] == "step").sum() >= 3
+    assert events["kind"].iloc[-1] == "control" and events["detail"].iloc[-1] == "interrupted"
+    assert "session_end" not in set(events["kind"])  # (it did not end: it was stopped)
+    assert (folder / "problems.parquet").is_file() and (folder / "load.parquet").is_file()
+    assert not (folder / "session.events.arrows").exists()  # the journal became the table
+
+
+TERMINATED = """
+import os, sys
+os.environ["SDL_VIDEODRIVER"] = "dummy"
+os.environ["SDL_AUDIODRIVER"] = "dummy"
+from pathlib import Path
+import pygame
+import study.live.app as app
+from study.cli import main
+
+out = Path(sys.argv[1])
+
+def driver(s):
+    if not isinstance(s, app.LiveSession):
+        pygame.event.post(pygame.event.Event(pygame.KEYDOWN, key=pygame.K_RETURN, mod=0,
+                                             unicode="", scancode=0))
+    elif s.scheduler.world.steps >= 3:
+        (out / "in-session").touch()
+
+run_live = app.run_live
+app.run_live = lambda *args, **kwargs: run_live(*args, driver=driver, **kwargs)
+sys.exit(main(["live", sys.argv[2], "--participant", "P4", "--out", str(out / "live"),
+               "--speed", "5"]))
+"""
+
+
+def test_sigterm_ends_a_live_run_as_an_interrupt_not_a_quit(tmp_path):
+    """`study live` ended with SIGTERM (kill, from another terminal): SDL used to turn it into
+    a window close, recorded as the person quitting, exit 0. Now: status 'interrupted', exit
+    130, and the command that goes on."""
+    script, protocol_file = tmp_path / "child.py", tmp_path / "p.toml"
+    script.write_text(TERMINATED)
+    protocol_file.write_text('name = "term"\nseed = 1\nexperiments = 1\nproblems = 50\n'
+                             + textwrap.dedent(ANYTIME) + textwrap.dedent(PASSIVE))
+    child = subprocess.Popen([sys.executable, str(script), str(tmp_path), str(protocol_file)],
+                             cwd=Path(__file__).parent.parent, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300  # (a cold compile cache takes a while)
+        while (not (tmp_path / "in-session").exists() and child.poll() is None
+               and time.monotonic() < deadline):
+            time.sleep(0.01)
+        assert (tmp_path / "in-session").exists(), child.communicate()
+        child.send_signal(signal.SIGTERM)
+        out, err = child.communicate(timeout=60)
+    finally:
+        child.kill()
+    assert child.returncode == 130, (out, err)
+    assert "study: interrupted; what was recorded so far is kept" in err
+    assert "Traceback" not in err
+    assert "cut short; to run it again and go on:" in out and "--from-part 1" in out
+    [folder] = (tmp_path / "live").iterdir()
+    assert json.loads((folder / "session.json").read_text())["status"] == "interrupted"
+    assert (events_of(folder)["kind"] == "step").sum() >= 3

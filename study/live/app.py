@@ -371,9 +371,23 @@ class LiveSession:
     # --- the loop ---------------------------------------------------------------------
 
     def run(self) -> dict:
-        """Run the session, then its questionnaire; return what session.json records."""
+        """Run the session, then its questionnaire; return what session.json records.
+
+        Ctrl-C or SIGTERM (the experimenter at the terminal) stops it with everything recorded
+        so far written as for a quit, status ``interrupted``, and raises KeyboardInterrupt on.
+        """
         self._started = dt.datetime.now().isoformat(timespec="seconds")
         self._write_record("running", None)
+        self._robot_done = False
+        try:
+            return self._run()
+        except KeyboardInterrupt:
+            # A person's session cannot be run again as it was: what it recorded is kept.
+            self.recorder.emit("control", detail="interrupted")
+            self._close(None, finished=self._robot_done, status="interrupted")
+            raise
+
+    def _run(self) -> dict:
         self.recorder.emit("session_start", detail=self.condition.name)
         for instance_id, joystick in self.joysticks.items():
             # the devices the session starts with (plugged in before it, kept open by the run)
@@ -428,8 +442,9 @@ class LiveSession:
             self.recorder.flush_due()
         if robot.is_alive and not self.quit:
             self._run_alone(robot)
+        self._robot_done = not robot.is_alive
         answers = None if self.quit else self.questionnaire()
-        return self._close(answers, finished=not robot.is_alive)
+        return self._close(answers, finished=self._robot_done)
 
     def _sim_at(self, wall: float) -> float:
         """The session clock that the wall clock ``wall`` has reached (the clock's stalls
@@ -616,10 +631,10 @@ class LiveSession:
                                value=answers["weighted_tlx"])
         return answers
 
-    def _close(self, answers: dict | None, *, finished: bool) -> dict:
+    def _close(self, answers: dict | None, *, finished: bool, status: str | None = None) -> dict:
         """Close the recording and write the session's tables and record. ``finished``: the
         robot ran all its problems (the session is complete, whether or not the questionnaire
-        was answered)."""
+        was answered, unless ``status`` says otherwise)."""
         self.screen = "closed"
         self.recorder.close(complete=finished)
         result = self.built.result()
@@ -628,7 +643,7 @@ class LiveSession:
         pq.write_table(to_table(result.problems), self.folder / "problems.parquet")
         pq.write_table(pa.Table.from_pylist([result.load], schema=LOAD_SCHEMA),
                        self.folder / "load.parquet")
-        return self._write_record("complete" if finished else "quit", answers,
+        return self._write_record(status or ("complete" if finished else "quit"), answers,
                                   problems=int(len(result.problems)))
 
     def _write_record(self, status: str, answers: dict | None, problems: int = 0) -> dict:
@@ -705,7 +720,8 @@ def run_live(protocol: Protocol, participant: str, out: Path, *, speed: float = 
     ``from_part`` (1-based, in the participant's order) starts the run at a later part, to go
     on after a run that was cut short; the order stays the participant's. The joysticks plugged
     in at the start are opened, and every one plugged in later, on any screen; they stay open
-    for the whole run.
+    for the whole run. A KeyboardInterrupt (Ctrl-C, or a signal the caller makes one) ends the
+    run as :class:`LiveInterrupted`, the session it stopped written as ``interrupted``.
     """
     why = missing_display()
     if why is not None and "SDL_VIDEODRIVER" not in os.environ:
@@ -714,6 +730,9 @@ def run_live(protocol: Protocol, participant: str, out: Path, *, speed: float = 
         raise StudyError(f"{why}: a live session needs a screen the participant can see; run "
                          f"it at a desktop session")
     os.environ.setdefault("SDL_JOYSTICK_ALLOW_BACKGROUND_EVENTS", "1")
+    # SDL would turn SIGINT and SIGTERM into a window close, which reads as the person quitting
+    # (status quit, exit 0): left to Python, they interrupt the run (see study.cli)
+    os.environ.setdefault("SDL_NO_SIGNAL_HANDLERS", "1")
     import pygame
 
     from study.live.window import Window
@@ -749,8 +768,8 @@ def run_live(protocol: Protocol, participant: str, out: Path, *, speed: float = 
             folder = out / f"{participant}__{protocol.name}__{condition.name}__{stamp}"
             session = LiveSession(protocol, condition, participant, folder, window, controls,
                                   speed=speed, driver=driver, part=position + 1)
-            session.run()
             folders.append(folder)
+            session.run()
             if session.quit:
                 break
             if position + 1 < len(order) and not confirm_screen(
@@ -759,9 +778,20 @@ def run_live(protocol: Protocol, participant: str, out: Path, *, speed: float = 
                                                 "part."],
                     driver, _Stub("break", condition)):
                 break
+    except KeyboardInterrupt as exc:
+        raise LiveInterrupted(folders) from exc
     finally:
         window.close()
     return folders
+
+
+class LiveInterrupted(KeyboardInterrupt):
+    """A live run stopped by Ctrl-C or SIGTERM; ``folders``: the sessions it started (the last
+    one ``interrupted``, with what it recorded)."""
+
+    def __init__(self, folders: list[Path]) -> None:
+        super().__init__()
+        self.folders = folders
 
 
 @dataclass
