@@ -153,6 +153,8 @@ def test_each_condition_is_a_session_folder_with_its_record(live_run, capsys):
         assert not record["quit"]
         assert record["tlx"]["ratings"]["mental demand"] == 60
         assert record["tlx"]["ratings"]["physical demand"] == 45
+        assert record["tlx"]["unmoved"] == ["temporal demand", "performance", "effort",
+                                            "frustration"]
     # `study status` is for run folders: a session folder is named as what it is
     assert main(["status", str(folders[0])]) == 2
     assert f"{folders[0]}: expected a run folder of 'study run', found a live session's " \
@@ -169,7 +171,11 @@ def test_pre_teaching_trials_are_taught_by_the_hat_then_the_robot_goes_on(live_r
     assert participant.moves["pre", "hat"] == kinds["input"]  # every push of the hat taught
     assert (events.loc[events["kind"] == "teacher_gone", "detail"] == "trials").all()
     assert (events["kind"] == "problem_end").sum() == 2 + 6  # the trials, then 6 problems
-    assert kinds["questionnaire"] == 7 and kinds["session_end"] == 1
+    # six scales, raw TLX, and the four scales never moved
+    assert kinds["questionnaire"] == 7 + 4 and kinds["session_end"] == 1
+    unmoved = events.loc[events["detail"].str.startswith("unmoved:", na=False), "detail"]
+    assert unmoved.tolist() == ["unmoved:temporal demand", "unmoved:performance",
+                                "unmoved:effort", "unmoved:frustration"]
     # the pad plugged in before the start was opened, and is the session's device
     added = events[events["kind"] == "device_added"]
     assert added["detail"].tolist() == ["Virtual Controller"]

@@ -271,3 +271,6 @@ def test_the_questionnaire_is_driven_by_directions():
     assert q.ratings["physical demand"] == 0  # clipped at 0
     q.apply(Command(Kind.CONFIRM))
     assert q.done and q.weighted_tlx is None
+    # the four scales never moved are said so: their 50 may be an answer or a skipped scale
+    assert q.answers()["unmoved"] == ["temporal demand", "performance", "effort",
+                                      "frustration"]

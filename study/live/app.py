@@ -624,6 +624,8 @@ class LiveSession:
         for scale, rating in answers["ratings"].items():
             self.recorder.emit("questionnaire", detail=scale, value=float(rating))
         self.recorder.emit("questionnaire", detail="raw_tlx", value=answers["raw_tlx"])
+        for scale in answers["unmoved"]:
+            self.recorder.emit("questionnaire", detail=f"unmoved:{scale}", value=1.0)
         if answers["weighted_tlx"] is not None:
             for scale, weight in answers["weights"].items():
                 self.recorder.emit("questionnaire", detail=f"weight:{scale}", value=float(weight))

@@ -42,6 +42,8 @@ class Questionnaire:
     pair: int = 0
     choices: list[str] = field(default_factory=list)
     choice: int = 0  # 0 or 1: the side currently highlighted in the pair
+    moved: set[str] = field(default_factory=set)
+    """The scales the person set (moved at least once; the others stand at their start, 50)."""
 
     @property
     def done(self) -> bool:
@@ -76,6 +78,13 @@ class Questionnaire:
     def _adjust(self, delta: int) -> None:
         scale = SCALES[self.selected]
         self.ratings[scale] = max(0, min(100, self.ratings[scale] + delta))
+        self.moved.add(scale)
+
+    @property
+    def unmoved(self) -> list[str]:
+        """The scales never moved: a 50 there may be the person's answer or a skipped scale,
+        so the record says which (no answer is forced either way)."""
+        return [s for s in SCALES if s not in self.moved]
 
     @property
     def raw_tlx(self) -> float:
@@ -99,4 +108,4 @@ class Questionnaire:
         """Everything answered, for the session's record."""
         return {"ratings": dict(self.ratings), "raw_tlx": self.raw_tlx,
                 "weights": self.weights if self.weighted else None,
-                "weighted_tlx": self.weighted_tlx}
+                "weighted_tlx": self.weighted_tlx, "unmoved": self.unmoved}

@@ -174,7 +174,8 @@ class Window:
             for i, scale in enumerate(SCALES):
                 y = 140 + 80 * i
                 colour = CUE if i == q.selected else TEXT
-                self._text(f"{scale}: {q.ratings[scale]}", (80, y), self.font, colour)
+                unset = "   (not set yet)" if scale not in q.moved else ""
+                self._text(f"{scale}: {q.ratings[scale]}{unset}", (80, y), self.font, colour)
                 self._text(QUESTIONS[scale], (80, y + 28), self.small, DIM)
                 pygame.draw.rect(s, DIM, (760, y + 8, 400, 16), 1)
                 pygame.draw.rect(s, colour, (760, y + 8, 4 * q.ratings[scale], 16))
