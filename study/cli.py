@@ -326,15 +326,17 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         raise StudyError(f"session {files.name}: expected a Rerun recording ({files.name}.rrd), "
                          f"found none (full sessions record one unless [recording] rerun = "
                          f"false: see [recording])")
-    summary = read_rrd(files.rrd)
     print(session_status(files))
+    summary = read_rrd(files.rrd)
     if summary.truncated:
         after_end = " after the session's end" if summary.complete else ""
-        print(f"its recording was cut mid-write{after_end}: opening the readable part, "
-              f"{summary.readable}")
+        print(f"its recording was cut mid-write{after_end}: "
+              + ("its readable part was checked" if args.check
+                 else f"opening the readable part, {summary.readable}"))
     if files.others:
         print(f"other recorded sessions here: {', '.join(files.others)} (--session NAME)")
     if args.check:
+        summary.discard_copy()  # (no viewer will read it)
         return 0
     if args.screenshot is not None:
         print(f"screenshot: {screenshot(summary.readable, args.screenshot)}")

@@ -334,13 +334,15 @@ def test_a_cut_recording_is_read_from_a_copy_that_is_no_session(recorded, tmp_pa
     shutil.copytree(folder, copy)
     rrd = copy / "anytime__000.rrd"
     rrd.write_bytes(rrd.read_bytes()[: rrd.stat().st_size * 2 // 3])  # cut mid-message
-    for _ in range(2):  # (the second time, the copy of the first is there)
-        assert main(["replay", str(copy), "--check"]) == 0
-        out = capsys.readouterr().out
-        assert "its recording was cut mid-write: opening the readable part" in out, out
-        assert "other recorded sessions" not in out
-    assert locate(copy).others == ()
-    assert (copy / ".anytime__000.cut.rrd").is_file()
+    summary = read_rrd(rrd)  # (as for the viewer: the readable part, copied beside it)
+    assert summary.truncated and summary.readable == copy / ".anytime__000.cut.rrd"
+    assert summary.readable.is_file() and locate(copy).others == ()  # the copy is no session
+    assert main(["replay", str(copy), "--check"]) == 0
+    out = capsys.readouterr().out
+    assert "its recording was cut mid-write: its readable part was checked" in out, out
+    assert "other recorded sessions" not in out
+    # a check opens no viewer, so it leaves no copy behind
+    assert sorted(path.name for path in copy.iterdir() if path.name.startswith(".")) == []
     # cut before any of its data was complete: one line, exit 2, and no copy left beside it
     lone = tmp_path / "alone" / "t1000.rrd"
     lone.parent.mkdir()

@@ -114,6 +114,10 @@ class RrdSummary:
         """The session wrote its ``session_end`` event."""
         return self.events.get("session_end", 0) > 0
 
+    def discard_copy(self) -> None:
+        """Remove the cut copy made to read a truncated recording (when nothing will open it)."""
+        _remove_cut_copy(self.path, self.readable)
+
 
 def read_rrd(path: Path) -> RrdSummary:
     """Read a Rerun recording with Rerun's own reader; a file cut mid-message (a killed
@@ -185,6 +189,7 @@ def session_status(files: SessionFiles) -> str:
         return (f"{files.name}: the session was cut short - its record holds {problems} finished "
                 f"problem(s) and {steps} step(s)")
     summary = read_rrd(files.rrd)
+    summary.discard_copy()  # (only its counts are needed here)
     problems = summary.events.get("problem_end", 0)
     if summary.complete:
         return f"{files.name}: {problems} problems; the session ended normally"
