@@ -368,12 +368,16 @@ class ScheduledSession:
         spent = self.tally.spent
         *_, load_index = load_shares(self.load, window, spent["teaching"], self.tally.vigilance,
                                      spent["waiting"], empty=0.0)
-        totals = self.totals
-        for name, value in (("teach_count", totals.taught), ("teaching_s", spent["teaching"]),
+        # the problem in progress counted too (the teacher may leave in mid-problem)
+        totals, now = self.totals, self._counts
+        for name, value in (("teach_count", totals.taught + now.taught),
+                            ("teaching_s", spent["teaching"]),
                             ("vigilance_s", self.tally.vigilance),
-                            ("waiting_s", spent["waiting"]), ("requests", totals.requests),
-                            ("answered", totals.answered), ("missed", totals.missed),
-                            ("interventions", totals.interventions),
+                            ("waiting_s", spent["waiting"]),
+                            ("requests", totals.requests + now.requests),
+                            ("answered", totals.answered + now.answered),
+                            ("missed", totals.missed + now.missed),
+                            ("interventions", totals.interventions + now.interventions),
                             ("load_index", load_index)):
             self.recorder.emit("metric", detail=name, value=float(value))
 
@@ -668,8 +672,10 @@ class ScheduledSession:
             return request.reply.value
         request.open = False
         request.closed.succeed()
-        if not self.present:
-            request.reason = "gone"  # the teacher's time ran out with the request open
+        if not self.present and request.reason in ("unnoticed", "slow"):
+            # the teacher's time ran out before they saw it, or while they reacted (a lapse or
+            # a decline before that stays what it was: it is the teacher's own)
+            request.reason = "gone"
         self._counts.missed += 1
         self.missed_request = request
         self.recorder.emit("miss", request=request.number, detail=request.reason)

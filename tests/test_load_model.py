@@ -14,7 +14,7 @@ import simpy.rt
 from study.ics import XCS, XCSConfig
 from study.load_model import ClockConfig, LoadMetrics, load_metrics
 from study.protocol import Condition, WorldConfig
-from study.session import build_session, run_session
+from study.session import RecordingPlan, build_session, run_session
 from study.teachers import DwellModel, HumanFactors, ReactionModel
 from study.teaching import CueKind, TeacherConfig, TeacherKind, TeachingConfig, Timing, Trigger
 from study.world import Woods, grid_tables, load_map, sensor_string
@@ -300,6 +300,37 @@ def test_a_request_open_when_the_teachers_time_runs_out_is_missed_as_gone(one_ce
     assert events.loc[events["kind"] == "teacher_gone", "sim_time"].tolist() == [3.0]
     assert events.loc[events["kind"] == "miss", "detail"].tolist()[0] == "gone"
     assert not (events["kind"] == "input").any()  # an absent teacher gives no input
+
+
+def test_a_lapse_stays_a_lapse_when_the_teacher_leaves_before_the_patience_ends(one_cell):
+    """A request lost to a lapse is the teacher's miss even when their time runs out before its
+    patience does (it was reported 'gone', and study calibrate leaves 'gone' misses out)."""
+    lapsing = dataclasses.replace(STEADY, lapse_rate=1.0)
+    cond = dataclasses.replace(condition(one_cell, lapsing, timing=Timing.PASSIVE, budget=3,
+                                         trigger=Trigger.ALWAYS, patience_s=5.0),
+                               clock=ClockConfig(step_s=1.0, reset_s=2.0, available_s=3.0))
+    events = run_session(cond, 0, run_seed=1, problems=5).events.to_pandas()
+    # asked at 2 s, lost to a lapse at once; the teacher leaves at 3 s, the patience ends at 7 s
+    assert events.loc[events["kind"] == "teacher_gone", "sim_time"].tolist() == [3.0]
+    miss = events[events["kind"] == "miss"].iloc[0]
+    assert (miss["sim_time"], miss["detail"]) == (7.0, "lapse")
+
+
+def test_the_running_load_ends_where_the_load_table_does(one_cell):
+    """The `metric` events' counts include the problem in progress: a teacher who leaves in
+    mid-problem (here when the budget is used) left its taught steps and requests out."""
+    cond = condition(one_cell, timing=Timing.PASSIVE, budget=3, trigger=Trigger.ALWAYS,
+                     patience_s=1.0)
+    result = run_session(cond, 0, run_seed=1, problems=20, plan=RecordingPlan(detail="full"))
+    events = result.events.to_pandas().sort_values("seq")
+    gone = events.loc[events["kind"] == "teacher_gone", "seq"].iloc[0]
+    last = events[(events["kind"] == "metric") & (events["seq"] > gone)].set_index("detail")
+    load = metrics(result)
+    assert load.teach_count == load.answered == 3
+    for name in ("teach_count", "requests", "answered", "missed", "interventions"):
+        assert last.loc[name, "value"] == getattr(load, name), name
+    for name in ("teaching_s", "vigilance_s", "waiting_s"):
+        assert last.loc[name, "value"] == pytest.approx(getattr(load, name)), name
 
 
 def test_an_intervention_whose_problem_ended_meanwhile_comes_to_nothing(tmp_path):
