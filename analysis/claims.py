@@ -5,10 +5,14 @@ at, and are printed in the report beside the numbers; they are never adjusted to
 Conditions are compared experiment by experiment (every condition of an experiment sees the
 same start cells), with one-sided or two-sided paired t-tests where a test is needed.
 
-One reading rule was added after runs had been looked at (2026-12-15), towards caution, and
+Two reading rules were added after runs had been looked at (2026-12-15), towards caution, and
 changed no verdict of the runs in the README: a change of system error as large as a visible
 one that is not significant makes "no visible effect" not testable with the run, where before it
-counted as no effect (a quickstart run of 3 experiments read -26% at p = 0.38 as "reproduced").
+counted as no effect (a quickstart run of 3 experiments read -26% at p = 0.38 as "reproduced");
+and an early ratio of about twice counts for "about twice as good" only when it is significant
+(two ratios in range at p = 0.14 and 0.16 read as "reproduced"). One reading was corrected: the
+amount of teaching is compared teacher by teacher (two teachers at one amount of trials read as
+two amounts).
 """
 
 from __future__ import annotations
@@ -61,6 +65,8 @@ class EarlyRow:
     ci95: float
     ratio: float
     p_better: float
+    teacher: str = ""
+    """Who taught (the teacher's name; '' for no teaching): amounts compare within a teacher."""
 
 
 def ci95(values: np.ndarray) -> float:
@@ -69,6 +75,20 @@ def ci95(values: np.ndarray) -> float:
     if values.size < 2:
         return math.nan
     return float(stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / math.sqrt(values.size))
+
+
+def _teacher_names(run: Run) -> dict[str, str]:
+    """Each condition's teacher by name; two different teachers of one name are numbered."""
+    names: dict[str, str] = {}
+    seen: dict[str, list] = {}
+    for condition in run.protocol.conditions:
+        config = condition.teaching.teacher
+        same_name = seen.setdefault(config.name, [])
+        if config not in same_name:
+            same_name.append(config)
+        number = same_name.index(config)
+        names[condition.name] = config.name + (f" #{number + 1}" if number else "")
+    return names
 
 
 def baseline_and_teaching(run: Run) -> tuple[str | None, list[tuple[str, int]]]:
@@ -88,6 +108,7 @@ def baseline_and_teaching(run: Run) -> tuple[str | None, list[tuple[str, int]]]:
 def early_rows(run: Run) -> list[EarlyRow]:
     """Steps to food over the first 50 exploit problems: baseline first, then by trials."""
     baseline, teaching = baseline_and_teaching(run)
+    teachers = _teacher_names(run)
     rows = []
     base = per_experiment(run.problems, baseline, "steps", first=WINDOW) if baseline else None
     for name, trials in ([(baseline, 0)] if baseline else []) + teaching:
@@ -100,7 +121,7 @@ def early_rows(run: Run) -> list[EarlyRow]:
                 p_better = float(stats.ttest_rel(paired.iloc[:, 0], paired.iloc[:, 1],
                                                  alternative="greater").pvalue)
         rows.append(EarlyRow(name, trials, float(values.mean()), ci95(values.to_numpy()),
-                             ratio, p_better))
+                             ratio, p_better, "" if name == baseline else teachers[name]))
     return rows
 
 
@@ -138,23 +159,30 @@ def _early_claim(run: Run, early: list[EarlyRow], sensor_strings: int) -> Claim:
     base = early[0]
     taught = early[1:]
     low, high = TWICE_RANGE
-    in_range = [r for r in taught if low <= r.ratio <= high]
     better = [r for r in taught if r.p_better < SIGNIFICANCE]
+    in_range = [r for r in better if low <= r.ratio <= high]  # about twice, and significant
+    unconfirmed = [r.condition for r in taught
+                   if low <= r.ratio <= high and not r.p_better < SIGNIFICANCE]
     measured = (f"no teaching {base.mean:.2f} steps; " + "; ".join(
         f"{r.condition} {r.mean:.2f} (x{r.ratio:.2f}, p={r.p_better:.3g})" for r in taught))
     if len(in_range) == len(taught):
         verdict = REPRODUCED
     elif in_range or better:
         verdict = PARTLY
+    elif unconfirmed:
+        verdict = NOT_TESTABLE  # about twice, but this run cannot tell it from no effect
     else:
         verdict = NOT_REPRODUCED
     coverage = "; ".join(f"{r.condition}: {_taught_rules_at_start(run, r.condition):.1f}"
                          for r in taught)
     why = (f"'About twice' is read as a ratio of no-teaching to teaching steps in "
            f"[{low}, {high}] over the first {WINDOW} exploit problems (problems 0-"
-           f"{2 * WINDOW - 1}); {len(in_range)} of {len(taught)} teaching conditions are in that "
-           f"range and {len(better)} are significantly better than no teaching (paired t-test, "
-           f"one-sided, p < {SIGNIFICANCE}). Taught rules at the end of teaching (mean over "
+           f"{2 * WINDOW - 1}), significantly better than no teaching (paired t-test, "
+           f"one-sided, p < {SIGNIFICANCE}): {len(in_range)} of {len(taught)} teaching "
+           f"conditions are, and {len(better)} are significantly better at all"
+           + (f"; in that range but not significant, so not confirmed by this run: "
+              f"{', '.join(unconfirmed)}" if unconfirmed else "")
+           + f". Taught rules at the end of teaching (mean over "
            f"experiments) - {coverage} - against {sensor_strings} distinct sensor strings of the "
            f"map: a taught rule is the exact sensed state by default, so early problems that "
            f"start where nothing was taught get no help from teaching.")
@@ -257,25 +285,44 @@ def _spread_claim(run: Run, teaching: list[tuple[str, int]]) -> Claim:
 
 
 def _amount_claim(early: list[EarlyRow]) -> Claim:
-    trials = np.array([r.trials for r in early], dtype=float)
-    means = np.array([r.mean for r in early])
-    measured = ", ".join(f"{r.trials} trials: {r.mean:.2f}" for r in early)
-    if len(early) < 3:
+    base, taught = early[0], early[1:]
+    by_teacher: dict[str, dict[int, list[float]]] = {}
+    for row in taught:
+        by_teacher.setdefault(row.teacher, {}).setdefault(row.trials, []).append(row.mean)
+    several = len(by_teacher) > 1
+
+    def amounts(teacher: str) -> tuple[list[int], list[float]]:
+        """No teaching, then the teacher's amounts (conditions of one amount averaged)."""
+        trials = sorted(by_teacher[teacher])
+        return [0, *trials], [base.mean] + [float(np.mean(by_teacher[teacher][t]))
+                                            for t in trials]
+
+    measured = "; ".join((f"{teacher}: " if several else "") + ", ".join(
+        f"{t} trials: {m:.2f}" for t, m in zip(*amounts(teacher))) for teacher in by_teacher)
+    testable = [teacher for teacher in by_teacher if len(by_teacher[teacher]) >= 2]
+    if not testable:
         return Claim("amount", _TEXTS["amount"], measured, NOT_TESTABLE,
-                     "needs no teaching and at least two amounts of teaching")
-    rho = float(stats.spearmanr(trials, means).statistic)
-    monotone = bool(np.all(np.diff(means) < 0))
-    if monotone:
+                     "needs no teaching and at least two amounts of teaching by one teacher")
+    found = []
+    for teacher in testable:
+        trials, means = amounts(teacher)
+        rho = float(stats.spearmanr(trials, means).statistic)
+        monotone = bool(np.all(np.diff(means) < 0))
+        found.append((teacher, rho, monotone, trials[int(np.argmin(means))]))
+    if all(monotone for *_, monotone, _ in found):
         verdict = REPRODUCED
-    elif rho < 0:
+    elif all(rho < 0 for _, rho, *_ in found):
         verdict = PARTLY
     else:
         verdict = NOT_REPRODUCED
-    best = early[int(np.argmin(means))]
+    parts = []
+    for teacher, rho, monotone, lowest in found:
+        who = f"{teacher}: " if several else ""
+        parts.append(f"{who}Spearman rho = {rho:.2f}; " + (
+            "they fall with every added amount of teaching, so the best point is simply the "
+            "most teaching tried (no interior optimum)" if monotone else
+            f"they do not fall at every step; the lowest is at {lowest} trials"))
     why = (f"Early steps to food (first {WINDOW} exploit problems) against the number of teaching "
-           f"trials: Spearman rho = {rho:.2f}; "
-           + ("they fall with every added amount of teaching, so the best point is simply the "
-              "most teaching tried (no interior optimum)." if monotone else
-              f"they do not fall at every step; the lowest is at {best.trials} trials.")
-           )
+           f"trials" + (", teacher by teacher (conditions of one amount averaged)" if several
+                        else "") + ": " + "; ".join(parts) + ".")
     return Claim("amount", _TEXTS["amount"], measured, verdict, why)

@@ -125,9 +125,10 @@ def _markdown(run: Run, summary: pd.DataFrame, early: list[C.EarlyRow], spread: 
     for c in verdicts:
         lines += [f"- **{c.claim}** {c.why}"]
     lines += ["", f"Verdict thresholds (fixed in `analysis/claims.py` before looking at runs): "
-              f"about twice = ratio in {list(C.TWICE_RANGE)}; a visible effect on system error = "
-              f"a change of at least {C.VISIBLE_ERROR_CHANGE:.0%} with p < {C.SIGNIFICANCE} "
-              f"(one as large without it: not testable with the run); about "
+              f"about twice = ratio in {list(C.TWICE_RANGE)} with p < {C.SIGNIFICANCE} (the "
+              f"significance added later, as the system error's, see there); a visible effect "
+              f"on system error = a change of at least {C.VISIBLE_ERROR_CHANGE:.0%} with p < "
+              f"{C.SIGNIFICANCE} (one as large without it: not testable with the run); about "
               f"80% = at least {C.SPREAD_AT_500:.0%}, about 100% = at least "
               f"{C.SPREAD_BEYOND_1000:.0%}. Never tuned towards the paper.", ""]
     if not spread.empty:

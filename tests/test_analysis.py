@@ -108,6 +108,49 @@ def test_no_visible_effect_on_system_error_is_not_read_off_a_test_without_power(
                          r"\(-3\d%\), pre-5 over the whole run \(-3\d%\)\.$", claim.why), claim.why
 
 
+def _row(condition, trials, mean, teacher="oracle", ratio=float("nan"), p=float("nan")):
+    return C.EarlyRow(condition, trials, mean, 0.1, ratio, p, teacher)
+
+
+def test_amounts_of_teaching_are_compared_teacher_by_teacher():
+    """Two teachers at one amount are one amount, not a dose step (an oracle and a noisy
+    oracle at 5 trials each read as 'they fall with every added amount': reproduced)."""
+    base = _row("none", 0, 6.97, teacher="")
+    one_amount = C._amount_claim([base, _row("oracle-5", 5, 3.74),
+                                  _row("noisy-5", 5, 3.61, teacher="noisy-oracle")])
+    assert one_amount.verdict == "not testable with this run", one_amount.why
+    assert one_amount.measured == "oracle: 0 trials: 6.97, 5 trials: 3.74; noisy-oracle: " \
+        "0 trials: 6.97, 5 trials: 3.61"
+    # each teacher's early steps fall with their trials, though not across the two teachers
+    two = [base, _row("a-5", 5, 5.0), _row("a-20", 20, 3.0),
+           _row("b-5", 5, 4.0, teacher="b"), _row("b-20", 20, 3.5, teacher="b")]
+    assert C._amount_claim(two).verdict == "reproduced"
+    two[4] = _row("b-20", 20, 4.5, teacher="b")  # b: 6.97, 4.0, 4.5
+    claim = C._amount_claim(two)
+    assert claim.verdict == "partly reproduced"
+    assert "b: Spearman rho = -0.50; they do not fall at every step; the lowest is at 5 " \
+        "trials" in claim.why
+
+
+def test_about_twice_counts_only_when_it_is_significant(run_folder):
+    """Ratios of about twice that the run cannot tell from no effect are not confirmed (two at
+    p = 0.14 and 0.16 read as 'reproduced')."""
+    run = load_run(run_folder)
+    base = _row("no-teaching", 0, 6.0, teacher="")
+    unsure = [base, _row("pre-5", 5, 3.0, ratio=2.0, p=0.14),
+              _row("pre-20", 20, 2.9, ratio=2.07, p=0.16)]
+    claim = C._early_claim(run, unsure, 70)
+    assert claim.verdict == "not testable with this run", claim.why
+    assert "in that range but not significant, so not confirmed by this run: pre-5, pre-20" \
+        in claim.why
+    sure = [base, _row("pre-5", 5, 3.0, ratio=2.0, p=0.01),
+            _row("pre-20", 20, 2.9, ratio=2.07, p=0.16)]
+    assert C._early_claim(run, sure, 70).verdict == "partly reproduced"
+    both = [base, _row("pre-5", 5, 3.0, ratio=2.0, p=0.01),
+            _row("pre-20", 20, 2.9, ratio=2.07, p=0.02)]
+    assert C._early_claim(run, both, 70).verdict == "reproduced"
+
+
 def test_analyze_command_and_its_errors(run_folder, tmp_path, capsys):
     assert main(["analyze", str(run_folder), "--out", str(tmp_path / "a")]) == 0
     out = capsys.readouterr().out
