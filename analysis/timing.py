@@ -75,6 +75,8 @@ def condition_table(run: Run, load: pd.DataFrame) -> pd.DataFrame:
         sessions = load[load["condition"] == condition.name]
         row = {"condition": condition.name, "timing": timing, "budget": budget,
                "teacher": "-" if teaching.timing is Timing.NONE else teaching.teacher.name,
+               "available_s": condition.clock.available_s,
+               "w_physical": condition.load.w_physical, "w_mental": condition.load.w_mental,
                "early_steps": float(early.mean()),
                "early_ci": C.ci95(early.to_numpy(dtype=float)),
                "early_own_steps": float(own.mean()) if len(own) else math.nan,
@@ -135,24 +137,57 @@ def _teachers(table: pd.DataFrame) -> list[str]:
     return [t for t in dict.fromkeys(table["teacher"]) if t != "-"]
 
 
+def _weights_words(table: pd.DataFrame) -> str:
+    """The load index's weights, in words (conditions may set their own)."""
+    weights = set(zip(table["w_physical"], table["w_mental"]))
+    if len(weights) != 1:
+        return "each condition's [load] weights"
+    ((physical, mental),) = weights
+    return f"{physical:g} physical + {mental:g} mental"
+
+
+def _window_words(table: pd.DataFrame) -> str:
+    """What the load shares divide by, in words: the teacher's available time."""
+    windows = set(table.loc[table["timing"] != "none", "available_s"])
+    if len(windows) != 1:
+        return "the teacher's available time"
+    (window,) = windows
+    return ("the session (the teacher's time is endless)" if math.isinf(window)
+            else f"the teacher's {window / 60:g} min")
+
+
+def clock_budget(table: pd.DataFrame, teacher: str) -> int:
+    """The budget a teacher's panel of the clock figure shows: 20, or else the teacher's
+    largest (trials for pre-teaching)."""
+    budgets = table.loc[(table["teacher"] == teacher) & (table["timing"] != "none"), "budget"]
+    return 20 if (budgets == 20).any() else (int(budgets.max()) if len(budgets) else 0)
+
+
 def clock_curves(run: Run, table: pd.DataFrame, path: Path, minutes: float = 120.0) -> Path:
-    """Steps to food against the session clock, one panel per teacher, one curve per timing."""
+    """Steps to food against the session clock, one panel per teacher, one curve per condition
+    of that teacher at its :func:`clock_budget`, beside no teaching."""
     plt = figures.plt
     teachers = _teachers(table) or ["-"]
-    budgets = table.loc[table["timing"] != "none", "budget"]
-    budget = 20 if (budgets == 20).any() else (int(budgets.max()) if len(budgets) else 0)
     grid = np.arange(0.0, minutes + BIN_MINUTES, BIN_MINUTES)
     fig, axes = plt.subplots(1, len(teachers), figsize=(6.5 * len(teachers), 5), sharey=True,
                              squeeze=False)
-    available = run.protocol.conditions[0].clock.available_s / 60.0
     for ax, teacher in zip(axes[0], teachers):
+        budget = clock_budget(table, teacher)
         chosen = table[(table["timing"] == "none")
                        | ((table["teacher"] == teacher) & (table["budget"] == budget))]
-        for row in chosen.itertuples():
+        labels = ["none" if row.timing == "none" else f"{row.timing} ({row.budget})"
+                  for row in chosen.itertuples()]
+        for row, label in zip(chosen.itertuples(), labels):
+            if labels.count(label) > 1:  # (two conditions alike but for other settings)
+                label = row.condition
             curve = band(_clock_matrix(run.problems, row.condition, grid))
-            label = "none" if row.timing == "none" else f"{row.timing} ({row.budget})"
             figures._plot_band(ax, curve, label, TIMING_COLORS[row.timing])
-        ax.axvline(available, color="grey", ls="--", lw=1, label="teacher leaves")
+        # when this teacher's time runs out (conditions may differ; never, for an endless one)
+        leaves = sorted({a for a in chosen.loc[chosen["timing"] != "none", "available_s"]
+                         if math.isfinite(a)})
+        for i, available in enumerate(leaves):
+            ax.axvline(available / 60.0, color="grey", ls="--", lw=1,
+                       label="teacher leaves" if i == 0 else None)
         ax.set_xlabel("session clock (simulated minutes)")
         ax.set_title(f"teacher: {teacher}, budget {budget}")
         ax.set_xlim(0, minutes)
@@ -183,8 +218,9 @@ def load_vs_performance(table: pd.DataFrame, path: Path, title: str) -> Path:
     plt = figures.plt
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.5), sharey=True)
     markers = dict(zip(_teachers(table), TEACHER_MARKERS))
-    panels = (("physical", "physical load: time operating (% of the teacher's 30 min)"),
-              ("mental", "mental load: time vigilant or waiting (% of the teacher's 30 min)"))
+    window = _window_words(table)
+    panels = (("physical", f"physical load: time operating (% of {window})"),
+              ("mental", f"mental load: time vigilant or waiting (% of {window})"))
     for ax, (column, label) in zip(axes, panels):
         for row in table.itertuples():
             marker = markers.get(row.teacher, "*")
@@ -228,7 +264,7 @@ def pareto_figure(table: pd.DataFrame, frontier: pd.DataFrame, target: Target, p
     handles += [plt.Line2D([], [], color="grey", marker=m, ls="", label=f"teacher: {t}")
                 for t, m in markers.items()]
     ax.legend(handles=handles, loc="upper right")
-    ax.set_xlabel("load index (% of the teacher's time; 0.5 physical + 0.5 mental)")
+    ax.set_xlabel(f"load index (% of {_window_words(table)}; {_weights_words(table)})")
     ax.set_ylabel(f"steps to food, first {WINDOW} exploit problems")
     ax.set_title(title)
     return figures._save(fig, path)
@@ -260,7 +296,7 @@ def section(run: Run, load: pd.DataFrame, out: Path, target_steps: float | None
              "operating; early, untaught problems: the same window without the exploit problems "
              "the teacher taught in (passive and anytime teaching teach inside them); mental: "
              "share spent vigilant (watching or responding while needed) or "
-             "waiting; index: 0.5 physical + 0.5 mental (docs/load-model.md). Latency: request "
+             f"waiting; index: {_weights_words(table)} (docs/load-model.md). Latency: request "
              "to answer (passive) or wrong move seen to intervention (anytime).", "",
              "| condition | early steps | early, untaught problems | teacher's part | last 50 | "
              "taught | requests (missed) | interventions | latency mean / p95 s | physical | "

@@ -179,6 +179,29 @@ def test_a_run_cut_short_is_analysed_from_its_finished_sessions(run_folder, tmp_
     assert first.startswith("This run was cut short (") and "cover the finished sessions" in first
 
 
+def test_the_clock_figure_and_load_labels_follow_each_teachers_conditions():
+    """Each teacher's panel shows that teacher's budget (a run-wide budget left a teacher
+    whose conditions had another one with no curve but no teaching), and the load axes name the
+    window the shares divide by (they said 30 min whatever the protocol set)."""
+    from analysis import timing as T
+
+    table = pd.DataFrame({
+        "condition": ["none", "pre-oracle", "pre-noisy", "passive-x"],
+        "timing": ["none", "pre", "pre", "passive"],
+        "budget": [0, 5, 5, 10], "teacher": ["-", "oracle", "noisy", "x"],
+        "available_s": [600.0, 600.0, 600.0, 600.0],
+        "w_physical": [0.5] * 4, "w_mental": [0.5] * 4})
+    assert [T.clock_budget(table, t) for t in ("oracle", "noisy", "x")] == [5, 5, 10]
+    assert T._window_words(table) == "the teacher's 10 min"
+    assert T._weights_words(table) == "0.5 physical + 0.5 mental"
+    table.loc[3, "available_s"] = float("inf")
+    table.loc[3, "w_physical"] = 0.7
+    assert T._window_words(table) == "the teacher's available time"
+    assert T._weights_words(table) == "each condition's [load] weights"
+    endless = table[table["condition"].isin(["none", "passive-x"])]
+    assert T._window_words(endless) == "the session (the teacher's time is endless)"
+
+
 @pytest.fixture(scope="module")
 def timing_run(tmp_path_factory):
     from study.load_model import ClockConfig
