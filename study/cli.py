@@ -114,6 +114,9 @@ def _parser() -> argparse.ArgumentParser:
     export.add_argument("--out", type=Path, default=None,
                         help="the file to write, named .csv or .parquet (default: beside the "
                              "session, NAME.events.csv or NAME.export.parquet)")
+    export.add_argument("--force", action="store_true",
+                        help="write over an existing --out that is not an earlier export (never "
+                             "over a recorded file)")
 
     live = commands.add_parser("live", help="a participant teaches the robot with a joystick",
                                description="Run the protocol's conditions with a person at a "
@@ -353,7 +356,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     # written to a stream (--out /dev/stdout, a pipe): what is said goes beside it, to stderr
     said = sys.stderr if args.out is not None and is_stream(args.out) else sys.stdout
     print(session_status(files), file=said)
-    print(f"wrote {export_events(files, args.format, args.out)}", file=said)
+    print(f"wrote {export_events(files, args.format, args.out, force=args.force)}", file=said)
     return 0
 
 

@@ -326,6 +326,24 @@ def test_export_never_overwrites_the_recording_and_names_a_bad_out(recorded, tmp
     assert "expected an existing folder to write into" in err and "Traceback" not in err
     assert main(["export", str(folder), "--out", str(tmp_path)]) == 2
     assert "expected a file to write, found a folder" in capsys.readouterr().err
+    # another existing file is not written over (it was, and the user's data was gone) ...
+    mine = tmp_path / "mydata.csv"
+    mine.write_text("precious,data\n")
+    for fmt in ("csv", "parquet"):
+        target = mine if fmt == "csv" else mine.with_suffix(".parquet")
+        target.write_bytes(mine.read_bytes())
+        assert main(["export", str(folder), "--out", str(target)]) == 2
+        assert f"--out {target}: expected a new file or an earlier export, found another " \
+            "file there (nothing was written; --force writes over it)" in capsys.readouterr().err
+        assert target.read_text() == "precious,data\n"
+    # ... an earlier export is, as asked; and anything with --force
+    for fmt in ("csv", "parquet"):
+        export = tmp_path / f"again.{fmt}"
+        for _ in range(2):
+            assert main(["export", str(folder), "--out", str(export)]) == 0, \
+                capsys.readouterr().err
+    assert main(["export", str(folder), "--out", str(mine), "--force"]) == 0
+    assert mine.read_text().startswith("session,")
 
 
 def test_a_cut_recording_is_read_from_a_copy_that_is_no_session(recorded, tmp_path, capsys):

@@ -172,6 +172,19 @@ def _remove_cut_copy(path: Path, readable: Path) -> None:
         readable.unlink(missing_ok=True)
 
 
+def _is_an_export(path: Path, fmt: str, columns: list[str]) -> bool:
+    """Whether ``path`` holds an event table export: its columns are those of the events."""
+    try:
+        if fmt == "parquet":
+            import pyarrow.parquet as pq
+
+            return pq.read_schema(path).names == columns
+        with open(path, encoding="utf-8") as file:
+            return file.readline().rstrip("\r\n") == ",".join(columns)
+    except (OSError, UnicodeDecodeError, ValueError):  # (unreadable, or not Parquet at all)
+        return False
+
+
 def session_status(files: SessionFiles) -> str:
     """One line on how far the session's record goes."""
     if files.events is not None:
@@ -326,13 +339,15 @@ def is_stream(path: Path) -> bool:
     return path.exists() and not path.is_file() and not path.is_dir()
 
 
-def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None = None) -> Path:
+def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None = None, *,
+                  force: bool = False) -> Path:
     """Write the session's event table as CSV or Parquet; return where.
 
     By default beside the session as ``NAME.events.csv`` or, since ``NAME.events.parquet`` is
-    the recording itself, ``NAME.export.parquet``; never over a recorded file. Without ``fmt``
-    the format follows the name of ``out`` (``.parquet``), else CSV; an ``out`` named for
-    another format is refused (a CSV written as ``x.parquet`` would pass for a table).
+    the recording itself, ``NAME.export.parquet``; never over a recorded file, and over another
+    existing file only if it is an earlier export (of any session) or with ``force``. Without
+    ``fmt`` the format follows the name of ``out`` (``.parquet``), else CSV; an ``out`` named
+    for another format is refused (a CSV written as ``x.parquet`` would pass for a table).
     """
     if files.events is None:
         raise RunFolderError(f"session {files.name}: expected an event table "
@@ -353,6 +368,10 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
         raise RunFolderError(f"--out {target}: expected a name ending {_FORMAT_SUFFIXES[fmt]} "
                              f"for --format {fmt}, found '{target.name}' (nothing was written)")
     log = read_events(files.events)
+    if (not force and not is_stream(target) and target.exists()
+            and not _is_an_export(target, fmt, log.table.column_names)):
+        raise RunFolderError(f"--out {target}: expected a new file or an earlier export, found "
+                             f"another file there (nothing was written; --force writes over it)")
     if fmt == "parquet":
         import pyarrow.parquet as pq
 
