@@ -364,7 +364,12 @@ class ScheduledSession:
         if self.tally is None:  # (kept by full recordings only)
             return
         self.tally.advance(self.env.now)
-        window = min(self.clock.available_s, self.env.now)
+        # The shares of the window the teacher committed, as in the load table: the index
+        # grows to the table's (a share of the time so far stood at 0.5 for anyone engaged
+        # throughout, with equal weights); an endless window: of the time so far.
+        window = self.clock.available_s
+        if math.isinf(window):
+            window = self.env.now
         spent = self.tally.spent
         *_, load_index = load_shares(self.load, window, spent["teaching"], self.tally.vigilance,
                                      spent["waiting"], empty=0.0)

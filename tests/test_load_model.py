@@ -321,7 +321,7 @@ def test_the_running_load_ends_where_the_load_table_does(one_cell):
     mid-problem (here when the budget is used) left its taught steps and requests out."""
     cond = condition(one_cell, timing=Timing.PASSIVE, budget=3, trigger=Trigger.ALWAYS,
                      patience_s=1.0)
-    result = run_session(cond, 0, run_seed=1, problems=20, plan=RecordingPlan(detail="full"))
+    result = run_session(cond, 0, run_seed=1, problems=40, plan=RecordingPlan(detail="full"))
     events = result.events.to_pandas().sort_values("seq")
     gone = events.loc[events["kind"] == "teacher_gone", "seq"].iloc[0]
     last = events[(events["kind"] == "metric") & (events["seq"] > gone)].set_index("detail")
@@ -331,6 +331,11 @@ def test_the_running_load_ends_where_the_load_table_does(one_cell):
         assert last.loc[name, "value"] == getattr(load, name), name
     for name in ("teaching_s", "vigilance_s", "waiting_s"):
         assert last.loc[name, "value"] == pytest.approx(getattr(load, name)), name
+    # and its index is the table's: shares of the committed window, not of the time so far
+    # (which read 0.5 for anyone engaged throughout)
+    assert load.window_s == CLOCK.available_s
+    assert last.loc["load_index", "value"] == pytest.approx(load.load_index)
+    assert load.load_index < 0.2
 
 
 def test_an_intervention_whose_problem_ended_meanwhile_comes_to_nothing(tmp_path):
