@@ -177,9 +177,9 @@ def _early_claim(run: Run, early: list[EarlyRow], sensor_strings: int) -> Claim:
                          for r in taught)
     why = (f"'About twice' is read as a ratio of no-teaching to teaching steps in "
            f"[{low}, {high}] over the first {WINDOW} exploit problems (problems 0-"
-           f"{2 * WINDOW - 1}), significantly better than no teaching (paired t-test, "
+           f"{2 * WINDOW - 1}) and significantly better than no teaching (paired t-test, "
            f"one-sided, p < {SIGNIFICANCE}): {len(in_range)} of {len(taught)} teaching "
-           f"conditions are, and {len(better)} are significantly better at all"
+           f"conditions are both, {len(better)} significantly better at all"
            + (f"; in that range but not significant, so not confirmed by this run: "
               f"{', '.join(unconfirmed)}" if unconfirmed else "")
            + f". Taught rules at the end of teaching (mean over "

@@ -263,7 +263,7 @@ def pareto_figure(table: pd.DataFrame, frontier: pd.DataFrame, target: Target, p
                 for t, c in TIMING_COLORS.items() if (table["timing"] == t).any()]
     handles += [plt.Line2D([], [], color="grey", marker=m, ls="", label=f"teacher: {t}")
                 for t, m in markers.items()]
-    ax.legend(handles=handles, loc="upper right")
+    ax.legend(handles=handles, loc="best")  # (upper right hid a condition of timing.toml)
     ax.set_xlabel(f"load index (% of {_window_words(table)}; {_weights_words(table)})")
     ax.set_ylabel(f"steps to food, first {WINDOW} exploit problems")
     ax.set_title(title)
