@@ -367,8 +367,9 @@ def test_export_writes_over_nothing_in_a_run_folder(tmp_path, capsys):
     assert captured.out == "" and f"wrote {fifo}" in captured.err
     (folder / "analysis").mkdir(exist_ok=True)
     (folder / "analysis" / "mine.parquet").write_bytes(b"not recorded")
-    assert main(["export", str(folder), "--session", "none__000", "--format", "parquet",
-                 "--out", str(folder / "analysis" / "mine.parquet")]) == 0
+    for force, code in (([], 2), (["--force"], 0)):  # (not recorded, but not an export either)
+        assert main(["export", str(folder), "--session", "none__000", "--format", "parquet",
+                     "--out", str(folder / "analysis" / "mine.parquet"), *force]) == code
     # a hidden copy of a cut recording (replay leaves one) is no session to replay
     (folder / "sessions" / ".none__000.cut.rrd").write_bytes(b"")
     capsys.readouterr()

@@ -97,7 +97,7 @@ def test_the_rrd_has_the_documented_entities_and_timelines(recorded):
     for chunk in RrdReader(folder / "anytime__000.rrd").stream():
         entities[chunk.entity_path].update(chunk.timeline_names)
     for entity in ("/world/map", "/world/animat", "/sensors/neighbours",
-                   "/learner/prediction_array", "/teacher/state", "/metrics/steps_to_food",
+                   "/learner/prediction_array", "/teacher/state", "/metrics/steps_to_food/exploit",
                    "/metrics/system_error", "/metrics/population/macroclassifiers",
                    "/load/index", "/load/count/teach_count", "/load/time_s/vigilance_s", "/log",
                    "/events/step"):

@@ -265,7 +265,9 @@ def screenshot(rrd: Path, png: Path, *, size: str = "1200x760", timeout_s: float
         if xvfb is None:
             raise RunFolderError("a screenshot needs a display or xvfb-run (Debian: apt-get "
                                  "install xvfb mesa-vulkan-drivers); found neither")
-        command = [xvfb, "-a", "-s", "-screen 0 1280x800x24", *command]
+        # (a screen taller than twice the window: the pointer, at its centre, is then off the
+        # window, where it would show a hover tooltip in the picture)
+        command = [xvfb, "-a", "-s", "-screen 0 2560x3200x24", *command]
     runtime = tempfile.mkdtemp(prefix="ics-rerun-")
     os.chmod(runtime, 0o700)
     env["XDG_RUNTIME_DIR"] = runtime

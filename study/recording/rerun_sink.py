@@ -7,19 +7,21 @@ Entity tree (every entity is logged on the timelines ``step`` (sequence), ``prob
 entity                                  what
 ======================================  ==============================================================
 ``/world/map``                          static image of the map, one pixel per cell
-``/world/animat``                       the animat's position after every step (Points2D); the world
+``/world/animat``                       the animat's position after every step (Points2D: red where
+                                        the learner moved, blue where the teacher did); the world
                                         view shows the last :data:`TRAIL` steps as its trail
 ``/sensors/neighbours``                 the eight neighbours as a 3 x 3 image per step, the animat in
                                         the middle
 ``/learner/prediction_array``           the prediction array per step, one series per action N..NW
                                         (a null action is a gap)
-``/teacher/state``                      the teacher's state as lanes over time (StateChange)
-``/metrics/steps_to_food``,             per problem: its steps, its system error, the population
-``/metrics/system_error``,              size
+``/teacher/state``                      the teacher's state as lanes over time (StateChange, a colour
+                                        per state; ``gone`` for away after ``teacher_gone``)
+``/metrics/steps_to_food/<phase>``,     per problem: its steps (a series per phase: explore,
+``/metrics/system_error``,              exploit, teach), its system error, the population size
 ``/metrics/population/macroclassifiers``
 ``/load/time_s/<name>``,                the teacher's load as it changes (``metric`` events):
 ``/load/count/<name>``, ``/load/index`` seconds, counts, and the combined index
-``/log``                                every interaction in words (TextLog)
+``/log``                                every interaction and problem end in words (TextLog)
 ``/events/<kind>``                      every event of the table, its fields as values: the .rrd holds
                                         the same events as the Parquet table
 ======================================  ==============================================================
@@ -37,7 +39,12 @@ import rerun.blueprint as rrb
 
 from study.recording.events import EVENT_FIELDS
 from study.world import ACTION_NAMES, GridMap
-from study.world.palette import ANIMAT_COLOUR, CELL_COLOURS, TRAIL, neighbour_images
+from study.world.palette import ANIMAT_COLOUR, CELL_COLOURS, TEACHER_COLOUR, TRAIL, neighbour_images
+
+#: The teacher's states in the lane, each its colour (``gone``: the Rerun view's name for away
+#: once the teacher has left; the event table keeps ``away``).
+STATE_COLOURS = {"away": 0x9E9E9EFF, "watching": 0x1E88E5FF, "waiting": 0xFFB300FF,
+                 "responding": 0xE53935FF, "teaching": 0x43A047FF, "gone": 0x424242FF}
 _STRING_FIELDS = frozenset({"state", "trigger", "detail", "who"})
 _PANEL_FORMAT = rr.components.ImageFormat(width=3, height=3, color_model="RGB",
                                           channel_datatype="U8")
@@ -52,15 +59,19 @@ def map_image(grid: GridMap) -> np.ndarray:
     return image
 
 
-def blueprint() -> rrb.Blueprint:
+def blueprint(step_s: float = 1.0) -> rrb.Blueprint:
     """The default layout: world with trail, neighbours, prediction array, teacher lanes,
-    learning and load metrics, and the interaction log."""
-    trail = rrb.VisibleTimeRange("step", start=rrb.TimeRangeBoundary.cursor_relative(seq=-TRAIL),
-                                 end=rrb.TimeRangeBoundary.cursor_relative())
+    learning and load metrics, and the interaction log, on the ``sim_time`` timeline (on
+    ``step`` a taught step's states last no time: they change within the step)."""
+    now = rrb.TimeRangeBoundary.cursor_relative()
+    trail = [rrb.VisibleTimeRange("step", start=rrb.TimeRangeBoundary.cursor_relative(seq=-TRAIL),
+                                  end=now),
+             rrb.VisibleTimeRange("sim_time", end=now, start=rrb.TimeRangeBoundary.cursor_relative(
+                 seconds=-TRAIL * step_s))]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial2DView(name="Woods world", origin="/world", time_ranges=[trail]),
+                rrb.Spatial2DView(name="Woods world", origin="/world", time_ranges=trail),
                 rrb.Horizontal(
                     rrb.Spatial2DView(name="Eight neighbours", origin="/sensors"),
                     rrb.TimeSeriesView(name="Prediction array",
@@ -85,6 +96,7 @@ def blueprint() -> rrb.Blueprint:
             ),
             column_shares=[3, 2],
         ),
+        rrb.TimePanel(timeline="sim_time", state="collapsed"),
         collapse_panels=True,
     )
 
@@ -97,6 +109,7 @@ class RerunSink:
         self.stream = stream
         self.grid = grid
         self.live = live
+        self._gone_at: int | None = None  # the seq of the teacher_gone event, once seen
         #: wait at every flush until Rerun has written the data (a killed session then loses
         #: nothing flushed); otherwise Rerun writes it from its own thread moments later
         self.durable = durable
@@ -107,24 +120,30 @@ class RerunSink:
         stream.log("sensors/neighbours", rr.Image.from_fields(format=_PANEL_FORMAT), static=True)
         stream.log("learner/prediction_array", rr.SeriesLines(names=list(ACTION_NAMES)),
                    static=True)
+        stream.log("teacher/state", rr.StateConfiguration(values=list(STATE_COLOURS),
+                                                          colors=list(STATE_COLOURS.values())),
+                   static=True)
 
     @classmethod
     def to_file(cls, path: Path, grid: GridMap, *, session: str, live: bool = False,
-                viewer: str | None = None, durable: bool = False) -> RerunSink:
-        """A sink writing ``path`` (and streaming to a viewer: ``"spawn"`` or a gRPC URL)."""
+                viewer: str | None = None, durable: bool = False,
+                step_s: float = 1.0) -> RerunSink:
+        """A sink writing ``path`` (and streaming to a viewer: ``"spawn"`` or a gRPC URL);
+        ``step_s`` sets the trail's length on the session clock."""
         path.parent.mkdir(parents=True, exist_ok=True)
         stream = rr.RecordingStream("ics-study", recording_id=session)
         if not live:
             rr.set_log_time_enabled(False, recording=stream)  # comparable files
         if viewer is None:
-            stream.save(path, default_blueprint=blueprint())
+            stream.save(path, default_blueprint=blueprint(step_s))
         else:
             if viewer == "spawn":
                 stream.spawn(connect=False)
                 url = "rerun+http://127.0.0.1:9876/proxy"
             else:
                 url = viewer
-            stream.set_sinks(rr.FileSink(path), rr.GrpcSink(url), default_blueprint=blueprint())
+            stream.set_sinks(rr.FileSink(path), rr.GrpcSink(url),
+                             default_blueprint=blueprint(step_s))
         stream.send_recording_name(session)
         return cls(stream, grid, live=live, durable=durable)
 
@@ -150,16 +169,18 @@ class RerunSink:
         # split by kind (filtering the whole wide batch once per kind costs more than the sends).
         others = batch.drop_columns(["prediction"]).filter(pc.invert(is_step))
         kinds = others.column("kind")
+        gone = others.filter(pc.equal(kinds, "teacher_gone")).column("seq")
+        if self._gone_at is None and len(gone):
+            self._gone_at = gone[0].as_py()
         for kind in pc.unique(kinds).to_pylist():
             rows = others.filter(pc.equal(kinds, kind))
             indexes = self._indexes(rows)  # (once per kind: every entity below shares them)
             self._mirror(kind, rows, indexes)
             if kind == "problem_end":
                 self._problem_ends(rows, indexes)
+                self._log(kind, rows, indexes)
             elif kind == "teacher_state":
-                self.stream.send_columns("teacher/state", indexes=indexes,
-                                         columns=rr.StateChange.columns(
-                                             state=rows.column("state").to_pylist()))
+                self._teacher_states(rows, indexes)
             elif kind == "metric":
                 self._metrics(rows)
             else:
@@ -190,13 +211,24 @@ class RerunSink:
         self.stream.send_columns(f"events/{kind}", indexes=indexes,
                                  columns=rr.AnyValues.columns(**values))
 
+    def _teacher_states(self, rows: pa.RecordBatch, indexes: list) -> None:
+        states = rows.column("state").to_pylist()
+        if self._gone_at is not None:  # away after leaving is gone, in the lane
+            seqs = rows.column("seq").to_pylist()
+            states = ["gone" if state == "away" and seq > self._gone_at else state
+                      for state, seq in zip(states, seqs)]
+        self.stream.send_columns("teacher/state", indexes=indexes,
+                                 columns=rr.StateChange.columns(state=states))
+
     def _positions(self, cells: np.ndarray) -> np.ndarray:
         return np.stack([cells % self.grid.n_cols + 0.5, cells // self.grid.n_cols + 0.5], axis=1)
 
     def _steps(self, rows: pa.RecordBatch, indexes: list) -> None:
         moved = rows.column("moved_to").to_numpy()
+        by_teacher = pc.equal(rows.column("who"), "teacher").to_numpy(zero_copy_only=False)
+        colours = np.where(by_teacher[:, None], TEACHER_COLOUR, ANIMAT_COLOUR).astype(np.uint8)
         self.stream.send_columns("world/animat", indexes=indexes, columns=rr.Points2D.columns(
-            positions=self._positions(moved)))
+            positions=self._positions(moved), colors=colours))
         panels = neighbour_images(rows.column("observation").to_numpy())
         self.stream.send_columns("sensors/neighbours", indexes=indexes,
                                  columns=rr.Image.columns(buffer=panels.reshape(len(panels), -1)))
@@ -216,8 +248,14 @@ class RerunSink:
             starts.append(indexes[-1])
         self.stream.send_columns("world/animat", indexes=starts, columns=rr.Points2D.columns(
             positions=self._positions(rows.column("cell").to_numpy())))
-        for entity, column in (("metrics/steps_to_food", "steps"),
-                               ("metrics/system_error", "value"),
+        phases = rows.column("detail")
+        for phase in pc.unique(phases).to_pylist():  # (explore and exploit mixed is a sawtooth)
+            these = rows.filter(pc.equal(phases, phase))
+            steps = pc.cast(these.column("steps"), pa.float64()).to_numpy(zero_copy_only=False)
+            self.stream.send_columns(f"metrics/steps_to_food/{phase}",
+                                     indexes=self._indexes(these),
+                                     columns=rr.Scalars.columns(scalars=steps))
+        for entity, column in (("metrics/system_error", "value"),
                                ("metrics/population/macroclassifiers", "macro")):
             values = pc.fill_null(pc.cast(rows.column(column), pa.float64()), np.nan)
             self.stream.send_columns(entity, indexes=indexes, columns=rr.Scalars.columns(

@@ -5,6 +5,8 @@ import numpy as np
 CELL_COLOURS = {".": (236, 236, 228), "O": (95, 95, 105), "Q": (150, 100, 55),
                 "F": (60, 170, 75), "G": (225, 185, 35)}
 ANIMAT_COLOUR = (215, 40, 40)
+#: The animat where the teacher moved it (a taught step), in the Rerun trail.
+TEACHER_COLOUR = (30, 110, 230)
 #: Colours by three-bit sensor code (unused codes magenta).
 CODE_COLOURS = {0b000: CELL_COLOURS["."], 0b010: CELL_COLOURS["O"], 0b011: CELL_COLOURS["Q"],
                 0b110: CELL_COLOURS["F"], 0b111: CELL_COLOURS["G"]}
