@@ -107,6 +107,43 @@ def test_the_rrd_has_the_documented_entities_and_timelines(recorded):
     assert "wall_time" not in entities["/world/animat"]  # batch sessions: no wall clock
 
 
+def test_the_rrd_views_show_who_moved_and_the_teacher_gone(recorded):
+    """Taught steps are blue in the trail, the learner's red; the lane says 'gone' once the
+    teacher has left (the table keeps 'away'); steps to food are a series per phase."""
+    from rerun.chunk import RrdReader
+
+    from study.recording.rerun_sink import STATE_COLOURS
+    from study.world.palette import ANIMAT_COLOUR, TEACHER_COLOUR
+
+    result, folder = recorded
+    lane, colours, series = [], [], set()
+    for chunk in RrdReader(folder / "anytime__000.rrd").stream():
+        if chunk.is_static:
+            continue
+        rows = chunk.to_record_batch().to_pylist()
+        if chunk.entity_path == "/teacher/state":
+            lane += [(row["sim_time"].total_seconds(), row["StateChange:state"][0])
+                     for row in rows]
+        elif chunk.entity_path == "/world/animat":
+            colours += [row["Points2D:colors"][0] for row in rows if row.get("Points2D:colors")]
+        elif chunk.entity_path.startswith("/metrics/steps_to_food/"):
+            series.add(chunk.entity_path.rsplit("/", 1)[1])
+    lane.sort(key=lambda change: change[0])  # (stable: changes at one instant keep their order)
+    events = result.events.to_pandas()
+    gone = events.loc[events["kind"] == "teacher_gone", "sim_time"].iloc[0]
+    assert {state for _, state in lane} <= set(STATE_COLOURS)
+    assert lane[-1][1] == "gone" and all(state != "gone" for t, state in lane if t < gone - 1e-6)
+    assert (events.loc[events["kind"] == "teacher_state", "state"] == "gone").sum() == 0
+
+    def rgba(rgb):
+        return (rgb[0] << 24) | (rgb[1] << 16) | (rgb[2] << 8) | 0xFF
+
+    taught = int((events["kind"] == "taught").sum())
+    assert colours.count(rgba(TEACHER_COLOUR)) == taught > 0
+    assert colours.count(rgba(ANIMAT_COLOUR)) == (events["kind"] == "step").sum() - taught
+    assert series == {"explore", "exploit"}
+
+
 def test_a_live_session_also_has_the_wall_time(tmp_path):
     from rerun.chunk import RrdReader
 
