@@ -22,6 +22,7 @@ from analysis import claims as C
 from analysis import figures, timing
 from analysis.runs import WINDOW, Run, load_run
 from study.results import format_summary, summarize
+from study.teaching import Timing
 from study.world import MapInfo, grid_tables, load_map
 
 
@@ -51,6 +52,9 @@ def analyze(run_folder: Path, out: Path | None = None,
     tables = grid_tables(grid)
     optimum = MapInfo.of(grid).optimal_steps
     sensor_strings = len(set(tables.sensors[tables.free_cells].tolist()))
+    notes = _notes(run)
+    if len({c.world.map for c in run.protocol.conditions if c.name in run.conditions}) > 1:
+        optimum = None  # (one line would be one map's optimum only)
 
     baseline, teaching = C.baseline_and_teaching(run)
     summary = summarize(run.problems, run.conditions)
@@ -80,10 +84,33 @@ def analyze(run_folder: Path, out: Path | None = None,
     if timing.applies(run, run.load):
         extra, timing_figures = timing.section(run, run.load, out, target_steps)
     report = out / "report.md"
-    report.write_text(_markdown(run, summary, early, spread, verdicts, made, out, extra))
+    report.write_text(_markdown(run, summary, early, spread, verdicts, made, out, extra,
+                                notes))
     made += timing_figures
     return Analysis(folder=out, report=report, figures=made, claims=verdicts,
                     cut_short=None if run.complete else _cut_short(run))
+
+
+def _notes(run: Run) -> list[str]:
+    """What the analysis chose that a reader of the report would not see otherwise."""
+    conditions = [c for c in run.protocol.conditions if c.name in run.conditions]
+    notes = []
+    untaught = [c.name for c in conditions if c.teaching.timing is Timing.NONE]
+    if len(untaught) > 1:
+        notes.append(f"{', '.join(untaught[1:])}: no teaching too; the paper's comparison takes "
+                     f"the first, {untaught[0]}, as the baseline (the summary and the timing "
+                     f"tables show all)")
+    maps = dict.fromkeys(c.world.map for c in conditions)
+    if len(maps) > 1:
+        notes.append(f"the conditions ran on {len(maps)} maps ({', '.join(maps)}): Figure 6 "
+                     f"draws no optimum line, and the number of sensor strings in the claims is "
+                     f"the first map's")
+    exploit = run.problems[run.problems["phase"] == "exploit"]
+    fewest = int(exploit.groupby(["condition", "experiment"]).size().min()) if len(exploit) else 0
+    if fewest < 2 * WINDOW:
+        notes.append(f"the run has as few as {fewest} exploit problems per session, so its first "
+                     f"and last {WINDOW} exploit problems overlap (or are the same problems)")
+    return notes
 
 
 def _cut_short(run: Run, cut: str = "This run was cut short") -> str:
@@ -100,7 +127,8 @@ def _fmt(value: float, digits: int = 2) -> str:
 
 
 def _markdown(run: Run, summary: pd.DataFrame, early: list[C.EarlyRow], spread: pd.DataFrame,
-              verdicts: list[C.Claim], made: list[Path], out: Path, extra: list[str]) -> str:
+              verdicts: list[C.Claim], made: list[Path], out: Path, extra: list[str],
+              notes: list[str]) -> str:
     p = run.protocol
     lines = [f"# Analysis of {p.name}", ""]
     if p.description:
@@ -110,6 +138,8 @@ def _markdown(run: Run, summary: pd.DataFrame, early: list[C.EarlyRow], spread: 
               f"(explore and exploit alternating; teaching trials before problem 0)."]
     if not run.complete:
         lines += ["", _cut_short(run, "**This run was cut short**")]
+    if notes:
+        lines += ["", "Note: " + "; ".join(notes) + "."]
     lines += ["", "## Summary", "", format_summary(summary), ""]
     lines += ["## Early performance (first 50 exploit problems)", "",
               "| condition | teaching trials | steps to food | 95% CI ± | no teaching / this | "

@@ -151,6 +151,31 @@ def test_about_twice_counts_only_when_it_is_significant(run_folder):
     assert C._early_claim(run, both, 70).verdict == "reproduced"
 
 
+def test_the_report_says_what_it_chose(tmp_path):
+    """A second untaught condition, conditions on two maps and windows that overlap are said so
+    (the second baseline was left out of the comparison without a word, the optimum line was
+    the first map's, and a short run's first and last 50 were the same problems)."""
+    import dataclasses as dc
+
+    from study.ics import XCSConfig
+    from study.protocol import WorldConfig
+
+    corridor = tmp_path / "corridor.txt"
+    corridor.write_text("# wrap: no\nOOOOOO\nO...FO\nOOOOOO\n")
+    conditions = (Condition(name="ctrl-a"),
+                  Condition(name="ctrl-b", learner=dc.replace(XCSConfig(), mu=0.01)),
+                  Condition(name="pre-5", teaching=TeachingConfig(timing=Timing.PRE, trials=5),
+                            world=WorldConfig(map=str(corridor))))
+    protocol = Protocol(name="notes", seed=1, experiments=2, problems=60, conditions=conditions)
+    folder = run_protocol(protocol, out=tmp_path, progress=False).folder
+    report = analyze(folder).report.read_text()
+    assert ("Note: ctrl-b: no teaching too; the paper's comparison takes the first, ctrl-a, as "
+            "the baseline (the summary and the timing tables show all); the conditions ran on 2 "
+            "maps (woods2, " in report)
+    assert ("the run has as few as 30 exploit problems per session, so its first and last 50 "
+            "exploit problems overlap (or are the same problems)." in report)
+
+
 def test_analyze_command_and_its_errors(run_folder, tmp_path, capsys):
     assert main(["analyze", str(run_folder), "--out", str(tmp_path / "a")]) == 0
     out = capsys.readouterr().out
