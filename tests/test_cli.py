@@ -24,6 +24,8 @@ def test_run_with_the_embedded_default(tmp_path, capsys):
     assert "quickstart: 4 condition(s) x 2 experiment(s) x 30 problems" in out
     for condition in ("none", "pre-10", "passive-10", "anytime-10"):
         assert f"| {condition} | 2 |" in out
+    # what the ± means (the README's baseline table gives sd: the two were easily mixed up)
+    assert "(mean over experiments ± the half-width of its 95% confidence interval" in out
     folder = next(tmp_path.iterdir())
     assert f"Results: {folder}" in out
     # one recorded session per condition, in the protocol's order, and how to open one
