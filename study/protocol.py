@@ -225,7 +225,8 @@ class _Reader:
             text = value.lower().replace("-", "_") if isinstance(value, str) else None
             if text not in names:
                 self.fail(path, f"expected one of {', '.join(repr(n) for n in names)}, found "
-                          f"{_describe(value)}{did_you_mean(str(value), names)}")
+                          f"{_describe(value)}"
+                          f"{did_you_mean(str(value), names, _VALUE_ALIASES)}")
             return list(hint)[names.index(text)]
         if hint is bool:
             if not isinstance(value, bool):
@@ -262,6 +263,11 @@ class _Reader:
             options = [h for h in typing.get_args(hint) if h is not type(None)]
             return self.convert(options[0], value, path)
         raise TypeError(f"no TOML conversion for {hint!r} at {path}")  # a bug, not user input
+
+
+#: Other words people use for a setting's value (a trigger 'both' is 'either').
+_VALUE_ALIASES = {"both": "either", "any": "either", "empty": "empty_match_set",
+                  "confidence": "low_confidence"}
 
 
 def _unknown_key(key: str, known: Sequence[str], aliases: dict[str, str] | None = None) -> str:

@@ -135,11 +135,11 @@ class TeachingConfig:
         if self.timing is Timing.PRE and self.trials < 1:
             raise ConfigError("trials: expected at least 1 teaching trial for timing 'pre', "
                               f"found {self.trials}")
-        if self.budget < 0:
-            raise ConfigError(f"budget: expected an integer >= 0, found {self.budget}")
-        if self.timing in (Timing.PASSIVE, Timing.ANYTIME) and self.budget < 1:
-            raise ConfigError(f"budget: expected at least 1 for timing '{self.timing.value}', "
-                              f"found {self.budget}")
+        least = 1 if self.timing in (Timing.PASSIVE, Timing.ANYTIME) else 0
+        if self.budget < least:  # (one message: -1 was told '>= 0', and then 0 refused)
+            timing = f" for timing '{self.timing.value}'" if least else ""
+            raise ConfigError(f"budget: expected an integer >= {least}{timing}, found "
+                              f"{self.budget}")
         if not 0 < self.patience_s <= 3600:
             # (an endless patience would hold the robot for ever on a request nobody answers)
             raise ConfigError(f"patience_s: expected a number in (0, 3600], found "

@@ -150,6 +150,17 @@ def test_a_killed_pool_worker_is_replaced_and_its_session_run_again(tmp_path):
             expected / f"{table}.parquet").read_bytes()
 
 
+def test_a_folder_of_protocol_files_is_no_run_folder(tmp_path):
+    """A protocol.toml of one's own (no run.json beside it) was taken for another sweep's, its
+    differences listed setting by setting."""
+    (tmp_path / "protocol.toml").write_text('name = "small"\n[[conditions]]\nname = "a"\n')
+    with pytest.raises(RunFolderError) as info:
+        run_protocol(small_protocol(), run_dir=tmp_path, progress=False)
+    assert str(info.value) == (f"{tmp_path / 'protocol.toml'}: expected a run folder's resolved "
+                               "protocol, found another protocol file with no run.json beside "
+                               "it; run into a new folder")
+
+
 def test_a_run_folder_of_another_sweep_is_refused(tmp_path):
     folder = tmp_path / "run"
     run_protocol(small_protocol(), run_dir=folder, progress=False)
