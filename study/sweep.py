@@ -62,7 +62,7 @@ from study.results import (
     write_atomic,
 )
 from study.session import RecordingPlan, run_session, session_name
-from study.world import builtin_maps, load_map
+from study.world import builtin_maps, grid_tables, load_map
 
 try:
     import fcntl
@@ -665,8 +665,10 @@ def _check_batch(protocol: Protocol) -> dict[str, tuple]:
                 f"this protocol with 'study live', not 'study run'")
         if teaching.teacher.kind is TeacherKind.REPLAY:
             try:
-                replayed[teaching.teacher.session] = ReplayTeacher.read_session(
+                held = replayed[teaching.teacher.session] = ReplayTeacher.read_session(
                     Path(teaching.teacher.session))
+                ReplayTeacher.check_map(held[0], grid_tables(load_map(condition.world.map)),
+                                        condition.world.map)
             except StudyError as exc:
                 # a named teacher's session may be set in its [teachers.NAME] table (or in the
                 # teacher file that table names) rather than in the condition: say which

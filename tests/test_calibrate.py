@@ -431,6 +431,16 @@ def test_a_replayed_session_is_found_from_the_protocol_and_checked_before_a_run(
         err = capsys.readouterr().err
         assert err.startswith(f"study: error: {protocol}: conditions[0] ('again'): "
                               f"teaching.teacher.session: ") and found in err, err
+    # a session recorded on another map would teach nothing there (every state a stranger)
+    (tmp_path / "study" / "corridor.txt").write_text("# wrap: no\nOOOOOO\nO...FO\nOOOOOO\n")
+    protocol.write_text(text.format("person__000.events.arrows")
+                        + '[conditions.world]\nmap = "corridor.txt"\n')
+    capsys.readouterr()
+    assert main(["run", str(protocol), *out]) == 2
+    err = capsys.readouterr().err
+    assert f"teaching.teacher.session: expected a session recorded on map " \
+        f"{tmp_path / 'study' / 'corridor.txt'}, found one " \
+        "whose taught cells sense otherwise there (" in err and "recorded on another map?" in err
     # a named teacher's session names the teacher (its [teachers.NAME], here from a file)
     (tmp_path / "study" / "teacher.toml").write_text(
         '[teachers.recorded]\nkind = "replay"\nsession = "nobody__000.events.arrows"\n')

@@ -77,6 +77,19 @@ class ReplayTeacher:
         share = answered / requests if requests else 1.0
         return taught, [float(x) for x in reactions.dropna()], share
 
+    @staticmethod
+    def check_map(taught: list[_Taught], tables: WorldTables, name: str) -> None:
+        """Refuse a session whose taught cells do not sense what they sense on this map: it was
+        recorded on another one, and would teach nothing (every state a stranger) or the wrong
+        thing."""
+        sensors = tables.sensors
+        matching = sum(0 <= t.cell < len(sensors) and int(sensors[t.cell]) == t.observation
+                       for t in taught)
+        if matching < len(taught):
+            raise RunFolderError(f"expected a session recorded on map {name}, found one whose "
+                                 f"taught cells sense otherwise there ({len(taught) - matching} "
+                                 f"of {len(taught)} taught steps): recorded on another map?")
+
     def _recorded(self, observation: int, time_s: float) -> _Taught | None:
         taught = self._by_state.get(observation)
         if not taught:
