@@ -4,6 +4,7 @@ Rerun's own reader, replay and export, and nothing lost when a session is killed
 from __future__ import annotations
 
 import collections
+import re
 import os
 import shutil
 import socket
@@ -142,6 +143,31 @@ def test_the_rrd_views_show_who_moved_and_the_teacher_gone(recorded):
     assert colours.count(rgba(TEACHER_COLOUR)) == taught > 0
     assert colours.count(rgba(ANIMAT_COLOUR)) == (events["kind"] == "step").sum() - taught
     assert series == {"explore", "exploit"}
+
+
+def test_a_check_tells_teaching_trials_from_problems(tmp_path, capsys):
+    """Pre-teaching's trials are problems -T..-1 of the tables: `replay --check` said 1010
+    problems for 1000 problems after 10 trials."""
+    cond = Condition(name="pre", teaching=TeachingConfig(timing=Timing.PRE, trials=3,
+                                                         teacher=PERSON))
+    build_session(cond, 0, run_seed=1, problems=6,
+                  plan=RecordingPlan.full(tmp_path, "pre__000", flush_interval_s=0.0)).run()
+    assert main(["replay", str(tmp_path / "pre__000.rrd"), "--check"]) == 0
+    assert re.match(r"pre__000: 6 problems and 3 teaching trial\(s\), \d+ steps; the session "
+                    r"ended normally", capsys.readouterr().out)
+
+
+def test_the_interaction_log_speaks_plainly():
+    """Triggers in words and cells as the world view's x, y (it said 'empty_match_set' and
+    'cell 335', which nothing on screen shows)."""
+    from study.recording.rerun_sink import describe
+    from study.world import load_map
+
+    grid = load_map("woods2")  # 30 columns: cell 335 is row 11, column 5
+    assert describe("request", {"request": 9, "trigger": "empty_match_set", "cell": 335},
+                    grid) == "request 9 (no rule matched) at x 5, y 11"
+    assert describe("intervention", {"action": 6, "latency_s": 1.07, "cell": 335}, grid) == \
+        "intervention: W after 1.07 s at x 5, y 11"
 
 
 def test_a_live_session_also_has_the_wall_time(tmp_path):

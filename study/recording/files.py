@@ -21,6 +21,8 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pyarrow.compute as pc
+
 from study.display import missing_display
 from study.errors import RunFolderError
 from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, read_events
@@ -189,18 +191,23 @@ def session_status(files: SessionFiles) -> str:
     """One line on how far the session's record goes."""
     if files.events is not None:
         log = read_events(files.events)
-        problems = log.count("problem_end")
+        ends = log.table.filter(pc.equal(log.table.column("kind"), "problem_end"))
+        trials = pc.sum(pc.equal(ends.column("detail"), "teach")).as_py() or 0
+        # pre-teaching's trials are problems -T..-1 of the tables: said apart from the problems
+        and_trials = f" and {trials} teaching trial(s)" if trials else ""
+        problems = ends.num_rows - trials
         steps = log.count("step")
-        if problems == 0 and steps == 0 and log.table.num_rows > 2:
+        if ends.num_rows == 0 and steps == 0 and log.table.num_rows > 2:
             # an interactions-detail session: its problems are in the run's problems table
             kept = (f"{files.name}: the teacher's events only ({log.table.num_rows} events; "
                     f"steps and problems are recorded in full sessions, see [recording])")
             return f"{kept}; the session ended normally" if log.complete else \
                 f"{kept}; the session was cut short"
         if log.complete:
-            return f"{files.name}: {problems} problems, {steps} steps; the session ended normally"
+            return (f"{files.name}: {problems} problems{and_trials}, {steps} steps; the session "
+                    f"ended normally")
         return (f"{files.name}: the session was cut short - its record holds {problems} finished "
-                f"problem(s) and {steps} step(s)")
+                f"problem(s){and_trials} and {steps} step(s)")
     summary = read_rrd(files.rrd)
     summary.discard_copy()  # (only its counts are needed here)
     problems = summary.events.get("problem_end", 0)

@@ -272,7 +272,7 @@ class RerunSink:
                                          scalars=these.column("value").to_numpy()))
 
     def _log(self, kind: str, rows: pa.RecordBatch, indexes: list) -> None:
-        lines = [describe(kind, row) for row in rows.to_pylist()]
+        lines = [describe(kind, row, self.grid) for row in rows.to_pylist()]
         level = "DEBUG" if kind in ("problem_start", "metric") else "INFO"
         self.stream.send_columns("log", indexes=indexes,
                                  columns=rr.TextLog.columns(text=lines, level=[level] * len(lines)))
@@ -287,17 +287,31 @@ def _action(value) -> str:
     return ACTION_NAMES[value] if value is not None and 0 <= value < len(ACTION_NAMES) else "-"
 
 
-def describe(kind: str, e: dict) -> str:
-    """One line of the interaction log for an event."""
+#: A passive-teaching trigger in words (the log is read by people who may not know XCS).
+_TRIGGER_WORDS = {"empty_match_set": "no rule matched", "low_confidence": "its rules unsure",
+                  "either": "no rule, or unsure", "always": "asked every step"}
+
+
+def describe(kind: str, e: dict, grid: GridMap | None = None) -> str:
+    """One line of the interaction log for an event (cells as the world view's x, y with a
+    ``grid``)."""
+
+    def at(cell) -> str:
+        if grid is None or cell is None:
+            return f"cell {cell}"
+        row, col = grid.position(int(cell))
+        return f"x {col}, y {row}"
+
     if kind == "request":
-        return f"request {e['request']} ({e['trigger']}) at cell {e['cell']}"
+        why = _TRIGGER_WORDS.get(e["trigger"], e["trigger"])
+        return f"request {e['request']} ({why}) at {at(e['cell'])}"
     if kind == "answer":
         return f"answer {e['request']}: {_action(e['action'])} after {e['latency_s']:.2f} s"
     if kind == "miss":
         return f"request {e['request']} missed ({e['detail']})"
     if kind == "intervention":
-        return (f"intervention: {_action(e['action'])} after {e['latency_s']:.2f} s at cell "
-                f"{e['cell']}")
+        return (f"intervention: {_action(e['action'])} after {e['latency_s']:.2f} s at "
+                f"{at(e['cell'])}")
     if kind == "taught":
         return f"taught {_action(e['action'])} (the learner chose {_action(e['decision'])})"
     if kind == "teacher_state":
