@@ -224,6 +224,19 @@ def _quiet_dask() -> None:
              if name.split(".")[0] in families]
     for name in {*families, *names}:
         logging.getLogger(name).setLevel(logging.CRITICAL)
+    # A Future of the closed client may be collected at exit and fail in its __del__
+    # ('Future' object has no attribute '_client'): printed by Python itself as an ignored
+    # exception with its traceback (seen once under load), under the sweep's message.
+    if not getattr(sys.unraisablehook, "quiets_dask", False):
+        previous = sys.unraisablehook
+
+        def hook(unraisable) -> None:
+            if not (getattr(unraisable.object, "__module__", None) or "").startswith(
+                    "distributed"):
+                previous(unraisable)
+
+        hook.quiets_dask = True
+        sys.unraisablehook = hook
 
 
 @contextmanager

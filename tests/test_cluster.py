@@ -254,3 +254,28 @@ def test_quieting_dask_reaches_the_loggers_its_config_sets_apart():
     _quiet_dask()
     for name in ("tornado.application", "distributed.client", "distributed.comm", "asyncio"):
         assert logging.getLogger(name).getEffectiveLevel() == logging.CRITICAL, name
+
+
+def test_quieting_dask_drops_its_futures_failing_at_exit(monkeypatch, capsys):
+    """An interrupted sweep's client Futures may fail in __del__ as they are collected at
+    exit; Python printed that with a traceback under the sweep's own message (seen once in
+    the interrupted-sweep test above). Other ignored exceptions are still printed."""
+    from study.backends import _quiet_dask
+
+    class Doomed:  # stands for distributed.client.Future
+        def __del__(self):
+            raise AttributeError("'Future' object has no attribute '_client'")
+
+    class Other:
+        def __del__(self):
+            raise AttributeError("anyone else's")
+
+    Doomed.__del__.__module__ = "distributed.client"
+    monkeypatch.setattr(sys, "unraisablehook", sys.__unraisablehook__)
+    _quiet_dask()
+    _quiet_dask()  # (twice: one hook)
+    Doomed()  # (collected at once: its __del__ fails)
+    Other()
+    err = capsys.readouterr().err
+    assert "_client" not in err and err.count("Exception ignored in") == 1
+    assert "Other.__del__" in err and "anyone else's" in err
