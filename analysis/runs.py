@@ -66,6 +66,12 @@ def load_run(folder: Path) -> Run:
     if table_file.is_file():
         problems = _read(table_file)
         complete = record.get("status", "complete") == "complete"
+        session_record = folder / "session.json"  # a live session's folder: its own status
+        if not record_file.is_file() and session_record.is_file():
+            try:
+                complete = json.loads(session_record.read_text()).get("status") == "complete"
+            except (OSError, ValueError):
+                complete = False
     else:
         # a session's problems file is written last: it marks the session as finished; a
         # session cut short left a journal, whose problem_end events give its finished problems

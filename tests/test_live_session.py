@@ -647,6 +647,9 @@ def test_ctrl_c_in_a_session_keeps_what_it_recorded(tmp_path):
     assert "session_end" not in set(events["kind"])  # (it did not end: it was stopped)
     assert (folder / "problems.parquet").is_file() and (folder / "load.parquet").is_file()
     assert not (folder / "session.events.arrows").exists()  # the journal became the table
+    # its analysis says it is cut short (a live folder's problems table read as complete)
+    report = analyze(folder, tmp_path / "analysis").report.read_text()
+    assert "**This run was cut short**" in report
 
 
 TERMINATED = """
@@ -702,3 +705,50 @@ def test_sigterm_ends_a_live_run_as_an_interrupt_not_a_quit(tmp_path):
     [folder] = (tmp_path / "live").iterdir()
     assert json.loads((folder / "session.json").read_text())["status"] == "interrupted"
     assert (events_of(folder)["kind"] == "step").sum() >= 3
+
+
+def test_ctrl_c_in_the_questionnaire_keeps_a_finished_session_complete(tmp_path):
+    """The robot had run all its problems: the session is complete (no TLX), not one to run
+    again, as a quit in the questionnaire keeps it."""
+    from study.live.app import LiveInterrupted
+
+    def driver(s):
+        if not isinstance(s, LiveSession):
+            pygame.event.post(key(pygame.K_RETURN))
+        elif s.screen == "questionnaire":
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(LiveInterrupted) as raised:
+        run_live(protocol(ANYTIME, problems=3), "P1", tmp_path, speed=20.0, driver=driver)
+    [folder] = raised.value.folders
+    record = json.loads((folder / "session.json").read_text())
+    assert (record["status"], record["tlx"], record["problems"]) == ("complete", None, 3)
+    kinds = events_of(folder)[["kind", "detail"]].values.tolist()
+    assert ["control", "interrupted"] in kinds and kinds[-1] == ["session_end", "complete"]
+
+
+def test_ctrl_c_while_the_session_is_written_leaves_a_killed_sessions_files(tmp_path,
+                                                                             monkeypatch):
+    """An interrupt inside the closing itself (a second Ctrl-C, or one as the session ends)
+    closed a second time on closed sinks: a traceback, exit 1. Now the journal and the
+    'running' record stay, as after a kill (study analyze reads them)."""
+    import study.live.app as app
+
+    finish = app.finish_journal
+    calls = []
+
+    def interrupted_once(*args, **kwargs):
+        calls.append(args)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return finish(*args, **kwargs)
+
+    monkeypatch.setattr(app, "finish_journal", interrupted_once)
+    with pytest.raises(app.LiveInterrupted) as raised:
+        run_live(protocol(ANYTIME, problems=3), "P1", tmp_path, speed=20.0,
+                 driver=in_session(lambda s: None))
+    [folder] = raised.value.folders
+    assert len(calls) == 1  # closed once
+    assert json.loads((folder / "session.json").read_text())["status"] == "running"
+    journal = read_events(folder / "session.events.arrows").table.to_pandas()
+    assert (journal["kind"] == "problem_end").sum() == 3

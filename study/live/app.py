@@ -332,6 +332,8 @@ class LiveSession:
         self._started = ""
         #: the questionnaire being filled in (None before it opens)
         self.tlx: Questionnaire | None = None
+        self._robot_done = False  # the robot ran all its problems
+        self._closing = False  # the session's tables and record are being written
 
     @property
     def lost_pause(self) -> bool:
@@ -374,17 +376,19 @@ class LiveSession:
         """Run the session, then its questionnaire; return what session.json records.
 
         Ctrl-C or SIGTERM (the experimenter at the terminal) stops it with everything recorded
-        so far written as for a quit, status ``interrupted``, and raises KeyboardInterrupt on.
+        so far written as for a quit - status ``interrupted``, or ``complete`` (with no TLX)
+        when the robot had run all its problems - and raises KeyboardInterrupt on.
         """
         self._started = dt.datetime.now().isoformat(timespec="seconds")
         self._write_record("running", None)
-        self._robot_done = False
         try:
             return self._run()
         except KeyboardInterrupt:
-            # A person's session cannot be run again as it was: what it recorded is kept.
-            self.recorder.emit("control", detail="interrupted")
-            self._close(None, finished=self._robot_done, status="interrupted")
+            if not self._closing:  # (an interrupt while closing leaves a killed session's files)
+                # A person's session cannot be run again as it was: what it recorded is kept.
+                self.recorder.emit("control", detail="interrupted")
+                self._close(None, finished=self._robot_done,
+                            status=None if self._robot_done else "interrupted")
             raise
 
     def _run(self) -> dict:
@@ -638,6 +642,7 @@ class LiveSession:
         robot ran all its problems (the session is complete, whether or not the questionnaire
         was answered, unless ``status`` says otherwise)."""
         self.screen = "closed"
+        self._closing = True
         self.recorder.close(complete=finished)
         result = self.built.result()
         journal = self.folder / "session.events.arrows"
@@ -789,7 +794,7 @@ def run_live(protocol: Protocol, participant: str, out: Path, *, speed: float = 
 
 class LiveInterrupted(KeyboardInterrupt):
     """A live run stopped by Ctrl-C or SIGTERM; ``folders``: the sessions it started (the last
-    one ``interrupted``, with what it recorded)."""
+    written as :meth:`LiveSession.run` says, when the stop came during it)."""
 
     def __init__(self, folders: list[Path]) -> None:
         super().__init__()
