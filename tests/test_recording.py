@@ -407,6 +407,12 @@ def test_export_never_overwrites_the_recording_and_names_a_bad_out(recorded, tmp
                 capsys.readouterr().err
     assert main(["export", str(folder), "--out", str(mine), "--force"]) == 0
     assert mine.read_text().startswith("session,")
+    # a copy of a recorded event table has an export's columns, but is no export
+    backup = tmp_path / "backup.parquet"
+    backup.write_bytes(table.read_bytes())
+    assert main(["export", str(folder), "--out", str(backup)]) == 2
+    assert "found another file there" in capsys.readouterr().err
+    assert backup.read_bytes() == table.read_bytes()
 
 
 def test_a_cut_recording_is_read_from_a_copy_that_is_no_session(recorded, tmp_path, capsys):

@@ -174,13 +174,20 @@ def _remove_cut_copy(path: Path, readable: Path) -> None:
         readable.unlink(missing_ok=True)
 
 
+#: The key-value metadata that marks a Parquet file as an export (a copy of a recorded event
+#: table has the same columns, and must not pass for one).
+EXPORT_MARK = {b"ics_study": b"export"}
+
+
 def _is_an_export(path: Path, fmt: str, columns: list[str]) -> bool:
-    """Whether ``path`` holds an event table export: its columns are those of the events."""
+    """Whether ``path`` holds an event table export: a Parquet file marked as one, a CSV file
+    with the event table's header."""
     try:
         if fmt == "parquet":
             import pyarrow.parquet as pq
 
-            return pq.read_schema(path).names == columns
+            metadata = pq.read_schema(path).metadata or {}
+            return all(metadata.get(k) == v for k, v in EXPORT_MARK.items())
         with open(path, encoding="utf-8") as file:
             return file.readline().rstrip("\r\n") == ",".join(columns)
     except (OSError, UnicodeDecodeError, ValueError):  # (unreadable, or not Parquet at all)
@@ -384,7 +391,9 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
     if fmt == "parquet":
         import pyarrow.parquet as pq
 
-        pq.write_table(log.table, target, compression="zstd")
+        table = log.table.replace_schema_metadata({**(log.table.schema.metadata or {}),
+                                                   **EXPORT_MARK})
+        pq.write_table(table, target, compression="zstd")
     else:
         frame = log.table.to_pandas()
         frame["prediction"] = frame["prediction"].map(
