@@ -252,11 +252,12 @@ def open_run_folder(folder: Path, protocol: Protocol) -> None:
             # the broadest first (the protocol's name before one condition's learner setting)
             differences.sort(key=lambda text: text.split(":")[0].count(".") +
                              text.split(":")[0].count("["))
-            if not (folder / "run.json").exists():
-                # (no run's record beside it: a folder of protocol files, say)
+            if not existing.read_text().startswith("# Resolved"):
+                # (what dump_protocol writes, run.json or not: a first run may have failed
+                # before writing that; this is a protocol file of one's own)
                 raise RunFolderError(f"{existing}: expected a run folder's resolved protocol, "
-                                     f"found another protocol file with no run.json beside it; "
-                                     f"run into a new folder")
+                                     f"found a protocol file of one's own; run into a new "
+                                     f"folder")
             shown = "; ".join(differences[:5]) + (" ..." if len(differences) > 5 else "")
             raise RunFolderError(
                 f"{existing}: this run folder holds another sweep ({shown}); run into a new "

@@ -151,14 +151,21 @@ def test_a_killed_pool_worker_is_replaced_and_its_session_run_again(tmp_path):
 
 
 def test_a_folder_of_protocol_files_is_no_run_folder(tmp_path):
-    """A protocol.toml of one's own (no run.json beside it) was taken for another sweep's, its
+    """A protocol.toml of one's own (not a resolved one) was taken for another sweep's, its
     differences listed setting by setting."""
     (tmp_path / "protocol.toml").write_text('name = "small"\n[[conditions]]\nname = "a"\n')
     with pytest.raises(RunFolderError) as info:
         run_protocol(small_protocol(), run_dir=tmp_path, progress=False)
     assert str(info.value) == (f"{tmp_path / 'protocol.toml'}: expected a run folder's resolved "
-                               "protocol, found another protocol file with no run.json beside "
-                               "it; run into a new folder")
+                               "protocol, found a protocol file of one's own; run into a new "
+                               "folder")
+    # a run folder whose first run stopped before its run.json is still one
+    folder = tmp_path / "first"
+    run_protocol(small_protocol(), run_dir=folder, progress=False)
+    (folder / "run.json").unlink()
+    with pytest.raises(RunFolderError, match="this run folder holds another sweep .*seed: 3 "
+                                             "there, 4 here"):
+        run_protocol(small_protocol(seed=4), run_dir=folder, progress=False)
 
 
 def test_a_run_folder_of_another_sweep_is_refused(tmp_path):
