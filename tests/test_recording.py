@@ -155,6 +155,11 @@ def test_a_check_tells_teaching_trials_from_problems(tmp_path, capsys):
     assert main(["replay", str(tmp_path / "pre__000.rrd"), "--check"]) == 0
     assert re.match(r"pre__000: 6 problems and 3 teaching trial\(s\), \d+ steps; the session "
                     r"ended normally", capsys.readouterr().out)
+    # the recording alone (no event table beside it) says the same
+    (tmp_path / "pre__000.events.arrows").unlink()
+    assert main(["replay", str(tmp_path / "pre__000.rrd"), "--check"]) == 0
+    assert capsys.readouterr().out.startswith(
+        "pre__000: 6 problems and 3 teaching trial(s); the session ended normally")
 
 
 def test_the_interaction_log_speaks_plainly():

@@ -110,6 +110,8 @@ class RrdSummary:
     events: dict[str, int]
     """Rows per event kind (the ``/events/<kind>`` entities)."""
     truncated: bool
+    trials: int = 0
+    """Of the ``problem_end`` events, those of pre-teaching trials."""
 
     @property
     def complete(self) -> bool:
@@ -141,12 +143,16 @@ def read_rrd(path: Path) -> RrdSummary:
             with warnings.catch_warnings():  # a file without footer is read by a full scan
                 warnings.simplefilter("ignore")
                 counts: dict[str, int] = {}
+                trials = 0
                 for chunk in RrdReader(readable).stream():
                     entity = chunk.entity_path
                     if entity.startswith("/events/") and not chunk.is_static:
                         kind = entity.removeprefix("/events/")
                         counts[kind] = counts.get(kind, 0) + chunk.num_rows
-            return RrdSummary(path, readable, counts, truncated)
+                        if kind == "problem_end":  # (pre-teaching's trials end as problems)
+                            details = chunk.to_record_batch().column("detail").to_pylist()
+                            trials += sum(detail == ["teach"] for detail in details)
+            return RrdSummary(path, readable, counts, truncated, trials)
         except ValueError as exc:  # Rerun's reader found no recording in what was read
             _remove_cut_copy(path, readable)
             if truncated:
@@ -217,11 +223,12 @@ def session_status(files: SessionFiles) -> str:
                 f"problem(s){and_trials} and {steps} step(s)")
     summary = read_rrd(files.rrd)
     summary.discard_copy()  # (only its counts are needed here)
-    problems = summary.events.get("problem_end", 0)
+    problems = summary.events.get("problem_end", 0) - summary.trials
+    and_trials = f" and {summary.trials} teaching trial(s)" if summary.trials else ""
     if summary.complete:
-        return f"{files.name}: {problems} problems; the session ended normally"
+        return f"{files.name}: {problems} problems{and_trials}; the session ended normally"
     return (f"{files.name}: the session was cut short - its recording holds {problems} "
-            f"finished problem(s)")
+            f"finished problem(s){and_trials}")
 
 
 def viewer_command() -> list[str]:
