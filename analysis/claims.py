@@ -78,10 +78,13 @@ def ci95(values: np.ndarray) -> float:
 
 
 def _teacher_names(run: Run) -> dict[str, str]:
-    """Each condition's teacher by name; two different teachers of one name are numbered."""
+    """Each taught condition's teacher by name; two different teachers of one name are
+    numbered (an untaught condition's default teacher teaches nobody: it is not counted)."""
     names: dict[str, str] = {}
     seen: dict[str, list] = {}
     for condition in run.protocol.conditions:
+        if condition.teaching.timing is Timing.NONE:
+            continue
         config = condition.teaching.teacher
         same_name = seen.setdefault(config.name, [])
         if config not in same_name:
@@ -161,15 +164,16 @@ def _early_claim(run: Run, early: list[EarlyRow], sensor_strings: int) -> Claim:
     low, high = TWICE_RANGE
     better = [r for r in taught if r.p_better < SIGNIFICANCE]
     in_range = [r for r in better if low <= r.ratio <= high]  # about twice, and significant
-    unconfirmed = [r.condition for r in taught
-                   if low <= r.ratio <= high and not r.p_better < SIGNIFICANCE]
+    about_twice = [r for r in taught if low <= r.ratio <= high]
+    unconfirmed = [r.condition for r in about_twice if r.p_better >= SIGNIFICANCE]
+    untested = [r.condition for r in about_twice if math.isnan(r.p_better)]  # (one experiment)
     measured = (f"no teaching {base.mean:.2f} steps; " + "; ".join(
         f"{r.condition} {r.mean:.2f} (x{r.ratio:.2f}, p={r.p_better:.3g})" for r in taught))
     if len(in_range) == len(taught):
         verdict = REPRODUCED
     elif in_range or better:
         verdict = PARTLY
-    elif unconfirmed:
+    elif unconfirmed or untested:
         verdict = NOT_TESTABLE  # about twice, but this run cannot tell it from no effect
     else:
         verdict = NOT_REPRODUCED
@@ -182,6 +186,8 @@ def _early_claim(run: Run, early: list[EarlyRow], sensor_strings: int) -> Claim:
            f"conditions are both, {len(better)} significantly better at all"
            + (f"; in that range but not significant, so not confirmed by this run: "
               f"{', '.join(unconfirmed)}" if unconfirmed else "")
+           + (f"; in that range but not tested (fewer than two experiments pair up): "
+              f"{', '.join(untested)}" if untested else "")
            + f". Taught rules at the end of teaching (mean over "
            f"experiments) - {coverage} - against {sensor_strings} distinct sensor strings of the "
            f"map: a taught rule is the exact sensed state by default, so early problems that "

@@ -154,9 +154,9 @@ def _markdown(run: Run, summary: pd.DataFrame, early: list[C.EarlyRow], spread: 
     lines += [""]
     for c in verdicts:
         lines += [f"- **{c.claim}** {c.why}"]
-    lines += ["", f"Verdict thresholds (fixed in `analysis/claims.py` before looking at runs): "
-              f"about twice = ratio in {list(C.TWICE_RANGE)} with p < {C.SIGNIFICANCE} (the "
-              f"significance added later, as the system error's, see there); a visible effect "
+    lines += ["", f"Verdict thresholds (in `analysis/claims.py`; the values fixed before looking "
+              f"at runs, two rules added after, towards caution, as it says): about twice = "
+              f"ratio in {list(C.TWICE_RANGE)} with p < {C.SIGNIFICANCE}; a visible effect "
               f"on system error = a change of at least {C.VISIBLE_ERROR_CHANGE:.0%} with p < "
               f"{C.SIGNIFICANCE} (one as large without it: not testable with the run); about "
               f"80% = at least {C.SPREAD_AT_500:.0%}, about 100% = at least "

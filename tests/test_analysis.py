@@ -149,6 +149,24 @@ def test_about_twice_counts_only_when_it_is_significant(run_folder):
     both = [base, _row("pre-5", 5, 3.0, ratio=2.0, p=0.01),
             _row("pre-20", 20, 2.9, ratio=2.07, p=0.02)]
     assert C._early_claim(run, both, 70).verdict == "reproduced"
+    # with one experiment there is no test: said so, not 'not significant'
+    alone = [base, _row("pre-5", 5, 3.0, ratio=2.0)]
+    claim = C._early_claim(run, alone, 70)
+    assert claim.verdict == "not testable with this run"
+    assert "in that range but not tested (fewer than two experiments pair up): pre-5" in claim.why
+    assert "not significant" not in claim.why
+    # an untaught condition's default teacher does not count as a teacher of the same name
+    import types
+
+    from study.teachers import HumanFactors
+    from study.teaching import TeacherConfig, TeacherKind
+
+    tuned = TeacherConfig(kind=TeacherKind.ORACLE, human=HumanFactors(lapse_rate=0.2))
+    protocol = Protocol(name="t", conditions=(
+        Condition(name="none"),
+        Condition(name="pre", teaching=TeachingConfig(timing=Timing.PRE, trials=5,
+                                                      teacher=tuned))))
+    assert C._teacher_names(types.SimpleNamespace(protocol=protocol)) == {"pre": "oracle"}
 
 
 def test_the_report_says_what_it_chose(tmp_path):

@@ -28,7 +28,8 @@ request           ``request``, ``trigger``, ``cell``: the robot asks for help
 answer            ``request``, ``action``, ``latency_s``: the teacher's answer arrived in time
 miss              ``request``, ``detail``: the robot explores alone after its patience; why:
                   unnoticed (not seen, e.g. looking away), lapse, slow (still reacting),
-                  declined, gone (the teacher's time ran out)
+                  declined, gone (the teacher's time ran out before they saw it, or as they
+                  reacted; a lapse or decline stays one)
 input             ``action``, ``detail``: one input of the teacher (``late`` when it came after
                   the robot gave up)
 intervention      ``action``, ``latency_s``, ``cell``: an anytime intervention takes over a step
@@ -36,10 +37,12 @@ taught            ``action``, ``decision``, ``cell``: a taught step (the learner
                   the instruction)
 device_added      ``detail``: the device's name, ``value``: its index (live sessions)
 device_lost       ``value``: the lost device's instance id (the session pauses)
-control           ``detail``: pause or resume (and why), quit
+control           ``detail``: pause or resume (and why), quit, interrupted (Ctrl-C or SIGTERM)
 stall             ``value``: wall seconds taken out of a live session's clock (its loop was
                   held up; the clock goes on from where it was)
-questionnaire     ``detail``: the scale, ``value``: the answer (live sessions, NASA-TLX)
+questionnaire     ``detail``: the scale, ``value``: the answer (live sessions, NASA-TLX);
+                  also ``raw_tlx``, ``weight:{scale}``, ``weighted_tlx`` and, for each scale
+                  the person never moved, ``unmoved:{scale}`` with ``value`` 1 (a flag)
 session_end       ``detail``: complete (a session whose log has none was cut short)
 ================  ==========================================================================
 
