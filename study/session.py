@@ -170,7 +170,8 @@ def build_session(condition: Condition, experiment: int, *, run_seed: int, probl
 
         sinks.append(RerunSink.to_file(plan.rrd, world.grid, session=name, live=live,
                                        viewer=plan.viewer, durable=interval == 0.0,
-                                       step_s=condition.clock.step_s))
+                                       step_s=condition.clock.step_s,
+                                       teacher=condition.teaching.timing is not Timing.NONE))
     recorder = Recorder(name, sinks, now=lambda: env.now, live=live, detail=plan.detail,
                         flush_interval_s=interval)
     rows = _Rows()

@@ -175,6 +175,25 @@ def test_the_interaction_log_speaks_plainly():
         "intervention: W after 1.07 s at x 5, y 11"
 
 
+def test_an_untaught_sessions_layout_has_no_empty_teacher_views():
+    """No teaching: the teacher's lane and load would stay empty (a lane 'away' throughout, an
+    empty -1..1 plot: it looked broken), so the layout leaves them out."""
+    from study.recording.rerun_sink import blueprint
+
+    def views(container) -> list[str]:
+        found = []
+        for part in getattr(container, "contents", []):
+            if not isinstance(part, str):
+                found += ([part.name] if getattr(part, "name", None) else []) + views(part)
+        return found
+
+    taught, untaught = views(blueprint().root_container), views(
+        blueprint(teacher=False).root_container)
+    assert {"Teacher", "Load: time (s)", "Load index"} <= set(taught)
+    assert set(untaught) == set(taught) - {"Teacher", "Load: time (s)", "Load: counts",
+                                           "Load index"}
+
+
 def test_a_live_session_also_has_the_wall_time(tmp_path):
     from rerun.chunk import RrdReader
 

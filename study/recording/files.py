@@ -286,9 +286,10 @@ def screenshot(rrd: Path, png: Path, *, size: str = "1200x760", timeout_s: float
         if xvfb is None:
             raise RunFolderError("a screenshot needs a display or xvfb-run (Debian: apt-get "
                                  "install xvfb mesa-vulkan-drivers); found neither")
-        # (a screen taller than twice the window: the pointer, at its centre, is then off the
-        # window, where it would show a hover tooltip in the picture)
-        command = [xvfb, "-a", "-s", "-screen 0 2560x3200x24", *command]
+        # (the pointer rests at the screen's centre, over the map, whose hover tooltip shows in
+        # the picture; a screen that puts it elsewhere lets the viewer's start-up notices
+        # show instead, over the teacher's lane: the tooltip is the lesser evil)
+        command = [xvfb, "-a", "-s", "-screen 0 1280x800x24", *command]
     runtime = tempfile.mkdtemp(prefix="ics-rerun-")
     os.chmod(runtime, 0o700)
     env["XDG_RUNTIME_DIR"] = runtime

@@ -59,10 +59,25 @@ def map_image(grid: GridMap) -> np.ndarray:
     return image
 
 
-def blueprint(step_s: float = 1.0) -> rrb.Blueprint:
+def blueprint(step_s: float = 1.0, teacher: bool = True) -> rrb.Blueprint:
     """The default layout: world with trail, neighbours, prediction array, teacher lanes,
     learning and load metrics, and the interaction log, on the ``sim_time`` timeline (on
-    ``step`` a taught step's states last no time: they change within the step)."""
+    ``step`` a taught step's states last no time: they change within the step). Without a
+    ``teacher`` (no teaching) the teacher's lane and load, which would stay empty, are left
+    out."""
+    learning = rrb.Tabs(
+        rrb.TimeSeriesView(name="Steps to food", origin="/metrics/steps_to_food"),
+        rrb.TimeSeriesView(name="System error", origin="/metrics/system_error"),
+        rrb.TimeSeriesView(name="Population", origin="/metrics/population"),
+    )
+    log = rrb.TextLogView(name="Interactions", origin="/log")
+    right = [learning, log]
+    if teacher:
+        right = [rrb.StateTimelineView(name="Teacher", origin="/teacher"), learning,
+                 rrb.Tabs(rrb.TimeSeriesView(name="Load: time (s)", origin="/load/time_s"),
+                          rrb.TimeSeriesView(name="Load: counts", origin="/load/count"),
+                          rrb.TimeSeriesView(name="Load index", origin="/load/index")),
+                 log]
     now = rrb.TimeRangeBoundary.cursor_relative()
     trail = [rrb.VisibleTimeRange("step", start=rrb.TimeRangeBoundary.cursor_relative(seq=-TRAIL),
                                   end=now),
@@ -79,21 +94,7 @@ def blueprint(step_s: float = 1.0) -> rrb.Blueprint:
                 ),
                 row_shares=[3, 2],
             ),
-            rrb.Vertical(
-                rrb.StateTimelineView(name="Teacher", origin="/teacher"),
-                rrb.Tabs(
-                    rrb.TimeSeriesView(name="Steps to food", origin="/metrics/steps_to_food"),
-                    rrb.TimeSeriesView(name="System error", origin="/metrics/system_error"),
-                    rrb.TimeSeriesView(name="Population", origin="/metrics/population"),
-                ),
-                rrb.Tabs(
-                    rrb.TimeSeriesView(name="Load: time (s)", origin="/load/time_s"),
-                    rrb.TimeSeriesView(name="Load: counts", origin="/load/count"),
-                    rrb.TimeSeriesView(name="Load index", origin="/load/index"),
-                ),
-                rrb.TextLogView(name="Interactions", origin="/log"),
-                row_shares=[2, 2, 2, 3],
-            ),
+            rrb.Vertical(*right, row_shares=[2, 2, 2, 3] if teacher else [3, 2]),
             column_shares=[3, 2],
         ),
         rrb.TimePanel(timeline="sim_time", state="collapsed"),
@@ -127,15 +128,16 @@ class RerunSink:
     @classmethod
     def to_file(cls, path: Path, grid: GridMap, *, session: str, live: bool = False,
                 viewer: str | None = None, durable: bool = False,
-                step_s: float = 1.0) -> RerunSink:
+                step_s: float = 1.0, teacher: bool = True) -> RerunSink:
         """A sink writing ``path`` (and streaming to a viewer: ``"spawn"`` or a gRPC URL);
-        ``step_s`` sets the trail's length on the session clock."""
+        ``step_s`` sets the trail's length on the session clock, ``teacher`` whether the
+        layout has the teacher's views (see :func:`blueprint`)."""
         path.parent.mkdir(parents=True, exist_ok=True)
         stream = rr.RecordingStream("ics-study", recording_id=session)
         if not live:
             rr.set_log_time_enabled(False, recording=stream)  # comparable files
         if viewer is None:
-            stream.save(path, default_blueprint=blueprint(step_s))
+            stream.save(path, default_blueprint=blueprint(step_s, teacher))
         else:
             if viewer == "spawn":
                 stream.spawn(connect=False)
@@ -143,7 +145,7 @@ class RerunSink:
             else:
                 url = viewer
             stream.set_sinks(rr.FileSink(path), rr.GrpcSink(url),
-                             default_blueprint=blueprint(step_s))
+                             default_blueprint=blueprint(step_s, teacher))
         stream.send_recording_name(session)
         return cls(stream, grid, live=live, durable=durable)
 
