@@ -4,11 +4,12 @@ Rerun's own reader, replay and export, and nothing lost when a session is killed
 from __future__ import annotations
 
 import collections
-import re
 import os
+import re
 import shutil
-import socket
 import signal
+import socket
+import struct
 import subprocess
 import sys
 import time
@@ -439,12 +440,26 @@ def test_export_never_overwrites_the_recording_and_names_a_bad_out(recorded, tmp
     assert backup.read_bytes() == table.read_bytes()
 
 
+def mid_message(data: bytes, share: float = 2 / 3) -> int:
+    """An offset in the middle of the payload of the message about ``share`` into an .rrd file
+    (its messages: a 12-byte file header, then each a 16-byte header - kind and length, little
+    endian - and its payload). A cut at a fixed share of the file could land on a message
+    boundary or in a header, which reads as a shorter file, not a cut one (seen once)."""
+    offset = 12
+    while True:
+        _, length = struct.unpack_from("<QQ", data, offset)
+        end = offset + 16 + length
+        if end > len(data) * share and length > 64:
+            return offset + 16 + length // 2
+        offset = end
+
+
 def test_a_cut_recording_is_read_from_a_copy_that_is_no_session(recorded, tmp_path, capsys):
     _, folder = recorded
     copy = tmp_path / "run"
     shutil.copytree(folder, copy)
     rrd = copy / "anytime__000.rrd"
-    rrd.write_bytes(rrd.read_bytes()[: rrd.stat().st_size * 2 // 3])  # cut mid-message
+    rrd.write_bytes(rrd.read_bytes()[: mid_message(rrd.read_bytes())])
     summary = read_rrd(rrd)  # (as for the viewer: the readable part, copied beside it)
     assert summary.truncated and summary.readable == copy / ".anytime__000.cut.rrd"
     assert summary.readable.is_file() and locate(copy).others == ()  # the copy is no session
