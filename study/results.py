@@ -173,8 +173,8 @@ def format_summary(summary: pd.DataFrame) -> str:
             f"{_pm(row.steps_last50, row.steps_last50_ci95, 3)} | "
             f"{_pm(row.error_last50, row.error_last50_ci95, 4)} | {row.macro_final:.0f} |"
         )
-    lines += ["", "(mean over experiments ± the half-width of its 95% confidence interval; "
-                  "macroclassifiers at the end)"]
+    lines += ["", ("(mean over experiments ± the half-width of its 95% confidence interval; "
+                   "macroclassifiers at the end)")]
     return "\n".join(lines)
 
 

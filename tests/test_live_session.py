@@ -732,7 +732,7 @@ def test_ctrl_c_while_the_session_is_written_leaves_a_killed_sessions_files(tmp_
     """An interrupt inside the closing itself (a second Ctrl-C, or one as the session ends)
     closed a second time on closed sinks: a traceback, exit 1. Now the journal and the
     'running' record stay, as after a kill (study analyze reads them)."""
-    import study.live.app as app
+    from study.live import app
 
     finish = app.finish_journal
     calls = []

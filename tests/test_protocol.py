@@ -157,8 +157,8 @@ BAD = [
     ('[teaching]\ntiming = "anytime"\nbudget = -1\n[[conditions]]\nname = "a"\n',
      "teaching.budget: expected an integer >= 1 for timing 'anytime', found -1"),
     ('[teaching]\ntiming = "passive"\ntrigger = "both"\n[[conditions]]\nname = "a"\n',
-     "line 3: teaching.trigger: expected one of 'empty_match_set', 'low_confidence', 'either', "
-     "'always', found a string 'both' (did you mean 'either'?)"),
+     ("line 3: teaching.trigger: expected one of 'empty_match_set', 'low_confidence', 'either', "
+      "'always', found a string 'both' (did you mean 'either'?)")),
     ('[teaching]\ntiming = "pre"\ntrials = 2147483649\n[[conditions]]\nname = "a"\n',
      "line 3: teaching.trials: expected an integer in 0..1000000, found 2147483649"),
     ('[clock]\nstep_s = 1e300\n[[conditions]]\nname = "a"\n',

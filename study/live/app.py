@@ -728,7 +728,8 @@ def run_live(protocol: Protocol, participant: str, out: Path, *, speed: float = 
     on after a run that was cut short; the order stays the participant's. The joysticks plugged
     in at the start are opened, and every one plugged in later, on any screen; they stay open
     for the whole run. A KeyboardInterrupt (Ctrl-C, or a signal the caller makes one) ends the
-    run as :class:`LiveInterrupted`, the session it stopped written as ``interrupted``.
+    run as :class:`LiveInterrupted`, a session it stopped written as :meth:`LiveSession.run`
+    says.
     """
     why = missing_display()
     if why is not None and "SDL_VIDEODRIVER" not in os.environ:
