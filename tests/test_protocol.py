@@ -235,6 +235,19 @@ def test_a_protocol_with_one_teacher_serves_as_a_teacher_file(tmp_path):
     assert (teacher.kind.value, teacher.error_rate, teacher.name) == ("noisy_oracle", 0.3, "x")
 
 
+def test_a_teacher_file_may_name_another(tmp_path):
+    """A protocol's one teacher that is itself `file = ...` (it was refused: 'unknown key')."""
+    (tmp_path / "fits").mkdir()
+    (tmp_path / "fits" / "fitted.toml").write_text('[teachers.f]\nkind = "noisy_oracle"\n'
+                                                   'error_rate = 0.2\n')
+    (tmp_path / "fits" / "team.toml").write_text('[teachers.p]\nfile = "fitted.toml"\n')
+    path = tmp_path / "p.toml"
+    path.write_text('[teachers.x]\nfile = "fits/team.toml"\n[[conditions]]\nname = "a"\n'
+                    '[conditions.teaching]\ntiming = "anytime"\nbudget = 2\nteacher = "x"\n')
+    teacher = load_protocol(path).conditions[0].teaching.teacher
+    assert (teacher.kind.value, teacher.error_rate, teacher.name) == ("noisy_oracle", 0.2, "x")
+
+
 @pytest.mark.parametrize(("file", "content", "fragment"), [
     ("5", None, "p.toml, line 2: teachers.x.file: expected a file name (a string), found an "
                 "integer 5"),
@@ -248,8 +261,9 @@ def test_a_protocol_with_one_teacher_serves_as_a_teacher_file(tmp_path):
     # a mistake inside the teacher file names that file, its line and its key
     ('"t.toml"', b'# fitted\n[teachers.p]\nkind = "bogus"\n',
      "t.toml, line 3: teachers.p.kind: expected one of"),
-    ('"t.toml"', b'[teachers.p]\nfile = "other.toml"\n', "t.toml, line 2: teachers.p.file: "
-                                                          "unknown key"),
+    # a teacher file may name another, relative to itself: a missing one is named there
+    ('"t.toml"', b'[teachers.p]\nfile = "other.toml"\n', "t.toml, line 2: teachers.p.file: "),
+    ('"t.toml"', b'[teachers.p]\nfile = "t.toml"\n', "naming one another (a loop?)"),
 ])
 def test_a_teacher_file_that_is_wrong_is_named(tmp_path, file, content, fragment):
     if content is not None:
