@@ -268,6 +268,33 @@ def timing_run(tmp_path_factory):
     return folder, analyze(folder)
 
 
+def test_the_clock_figure_draws_each_conditions_leaving_and_tells_alike_ones_apart(
+        timing_run, tmp_path, monkeypatch):
+    from analysis import figures
+    from analysis import timing as T
+
+    folder, _ = timing_run
+    run = load_run(folder)
+    table = T.condition_table(run, run.load)
+    # passive-5 made a second 'passive (20)', with a teacher who stays for ever; anytime-20's
+    # teacher leaves after 5 minutes
+    table.loc[table["condition"] == "passive-5", ["budget", "available_s"]] = [20, float("inf")]
+    table.loc[table["condition"] == "anytime-20", "available_s"] = 300.0
+    drawn = []
+    save = figures._save
+    monkeypatch.setattr(figures, "_save", lambda fig, path: (drawn.append(fig),
+                                                             save(fig, path))[1])
+    T.clock_curves(run, table, tmp_path / "clock.png")
+    (ax,) = drawn[0].axes
+    labels = [text.get_text() for text in ax.get_legend().get_texts()]
+    assert {"passive-5", "passive-20"} <= set(labels) and "passive (20)" not in labels
+    assert {"none", "pre (20)", "anytime (20)", "teacher leaves"} <= set(labels)
+    leaves = sorted({line.get_xdata()[0] for line in ax.lines
+                     if line.get_linestyle() == "--" and len(set(line.get_xdata())) == 1})
+    assert leaves == [5.0, 10.0]  # (600 s and 300 s; none for the endless one)
+    assert ax.get_title() == "teacher: steady, budget 20"
+
+
 def test_a_timing_run_gets_clock_load_and_pareto_figures(timing_run):
     _, result = timing_run
     names = {p.name for p in result.figures}
