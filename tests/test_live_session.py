@@ -752,3 +752,24 @@ def test_ctrl_c_while_the_session_is_written_leaves_a_killed_sessions_files(tmp_
     assert json.loads((folder / "session.json").read_text())["status"] == "running"
     journal = read_events(folder / "session.events.arrows").table.to_pandas()
     assert (journal["kind"] == "problem_end").sum() == 3
+
+
+def test_a_ctrl_c_while_the_session_is_written_waits_until_it_is(tmp_path, monkeypatch):
+    """Ctrl-C (a real SIGINT) as the session's files are written is held off until they are:
+    cut in between, the folder was neither a written session nor a killed one."""
+    from study.live import app
+
+    finish = app.finish_journal
+
+    def signalled(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)  # (arrives once the files are written)
+        return finish(*args, **kwargs)
+
+    monkeypatch.setattr(app, "finish_journal", signalled)
+    with pytest.raises(app.LiveInterrupted) as raised:
+        run_live(protocol(ANYTIME, problems=3), "P1", tmp_path, speed=20.0,
+                 driver=in_session(lambda s: None))
+    [folder] = raised.value.folders
+    record = json.loads((folder / "session.json").read_text())
+    assert record["status"] == "complete" and record["problems"] == 3
+    assert (folder / "problems.parquet").is_file() and (folder / "load.parquet").is_file()

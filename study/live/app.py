@@ -24,8 +24,11 @@ import json
 import math
 import os
 import re
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -332,7 +335,7 @@ class LiveSession:
         self._started = ""
         #: the questionnaire being filled in (None before it opens)
         self.tlx: Questionnaire | None = None
-        self._robot_done = False  # the robot ran all its problems
+        self._robot = None  # the robot's process, once the session runs
         self._closing = False  # the session's tables and record are being written
 
     @property
@@ -384,11 +387,11 @@ class LiveSession:
         try:
             return self._run()
         except KeyboardInterrupt:
-            if not self._closing:  # (an interrupt while closing leaves a killed session's files)
+            if not self._closing:  # (closing holds interrupts off: see _close)
                 # A person's session cannot be run again as it was: what it recorded is kept.
+                done = self._robot is not None and not self._robot.is_alive
                 self.recorder.emit("control", detail="interrupted")
-                self._close(None, finished=self._robot_done,
-                            status=None if self._robot_done else "interrupted")
+                self._close(None, finished=done, status=None if done else "interrupted")
             raise
 
     def _run(self) -> dict:
@@ -403,7 +406,7 @@ class LiveSession:
             if command.kind not in (Kind.FOCUS_LOST, Kind.FOCUS_GAINED):
                 self.handle(command)
         self._log_cleared(dropped)
-        robot = self.scheduler.start()
+        robot = self._robot = self.scheduler.start()
         # The person's attention at the start is the window's focus now (it may have been lost
         # on a screen before, which had no session to tell).
         self.scheduler.set_attending(self.controls.focused)
@@ -446,9 +449,8 @@ class LiveSession:
             self.recorder.flush_due()
         if robot.is_alive and not self.quit:
             self._run_alone(robot)
-        self._robot_done = not robot.is_alive
         answers = None if self.quit else self.questionnaire()
-        return self._close(answers, finished=self._robot_done)
+        return self._close(answers, finished=not robot.is_alive)
 
     def _sim_at(self, wall: float) -> float:
         """The session clock that the wall clock ``wall`` has reached (the clock's stalls
@@ -643,15 +645,19 @@ class LiveSession:
         was answered, unless ``status`` says otherwise)."""
         self.screen = "closed"
         self._closing = True
-        self.recorder.close(complete=finished)
-        result = self.built.result()
-        journal = self.folder / "session.events.arrows"
-        finish_journal(journal, in_order(result.events), self.folder / f"session{TABLE_SUFFIX}")
-        pq.write_table(to_table(result.problems), self.folder / "problems.parquet")
-        pq.write_table(pa.Table.from_pylist([result.load], schema=LOAD_SCHEMA),
-                       self.folder / "load.parquet")
-        return self._write_record(status or ("complete" if finished else "quit"), answers,
-                                  problems=int(len(result.problems)))
+        # Ctrl-C or SIGTERM is held off until the files are written (delivered after, as an
+        # interrupt of the run): cut in between, the folder was neither written nor a kill's.
+        with _signals_held(signal.SIGINT, signal.SIGTERM):
+            self.recorder.close(complete=finished)
+            result = self.built.result()
+            journal = self.folder / "session.events.arrows"
+            finish_journal(journal, in_order(result.events),
+                           self.folder / f"session{TABLE_SUFFIX}")
+            pq.write_table(to_table(result.problems), self.folder / "problems.parquet")
+            pq.write_table(pa.Table.from_pylist([result.load], schema=LOAD_SCHEMA),
+                           self.folder / "load.parquet")
+            return self._write_record(status or ("complete" if finished else "quit"), answers,
+                                      problems=int(len(result.problems)))
 
     def _write_record(self, status: str, answers: dict | None, problems: int = 0) -> dict:
         """``session.json``: ``running`` from the start (a killed session says so), then
@@ -791,6 +797,32 @@ def run_live(protocol: Protocol, participant: str, out: Path, *, speed: float = 
     finally:
         window.close()
     return folders
+
+
+@contextmanager
+def _signals_held(*signums: int) -> Iterator[None]:
+    """Hold the signals off while inside: one that arrives is acted on as it would have been,
+    on the way out. (Python's handlers are swapped, not the threads' signal masks: a signal
+    sent to the process reaches any thread that does not block it.)"""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    arrived: list[int] = []
+    previous = {}
+    for signum in signums:
+        if signal.getsignal(signum) is not None:  # (None: a handler Python did not set)
+            previous[signum] = signal.signal(signum, lambda number, _: arrived.append(number))
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        for signum in dict.fromkeys(arrived):
+            handler = previous[signum]
+            if callable(handler):
+                handler(signum, None)  # (Python's SIGINT handler: KeyboardInterrupt)
+            elif handler == signal.SIG_DFL:
+                os.kill(os.getpid(), signum)  # the system's default, now
 
 
 class LiveInterrupted(KeyboardInterrupt):
