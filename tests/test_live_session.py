@@ -727,27 +727,38 @@ def test_ctrl_c_in_the_questionnaire_keeps_a_finished_session_complete(tmp_path)
     assert ["control", "interrupted"] in kinds and kinds[-1] == ["session_end", "complete"]
 
 
-def test_ctrl_c_while_the_session_is_written_leaves_a_killed_sessions_files(tmp_path,
-                                                                             monkeypatch):
-    """An interrupt inside the closing itself (a second Ctrl-C, or one as the session ends)
-    closed a second time on closed sinks: a traceback, exit 1. Now the journal and the
-    'running' record stay, as after a kill (study analyze reads them)."""
+def closed_with(monkeypatch, tmp_path, before_journal) -> Path:
+    """A 3-problem live session whose closing calls ``before_journal()`` as it finishes its
+    journal, and is interrupted by it; returns the session's folder."""
     from study.live import app
 
     finish = app.finish_journal
-    calls = []
 
-    def interrupted_once(*args, **kwargs):
-        calls.append(args)
-        if len(calls) == 1:
-            raise KeyboardInterrupt
+    def finishing(*args, **kwargs):
+        before_journal()
         return finish(*args, **kwargs)
 
-    monkeypatch.setattr(app, "finish_journal", interrupted_once)
+    monkeypatch.setattr(app, "finish_journal", finishing)
     with pytest.raises(app.LiveInterrupted) as raised:
         run_live(protocol(ANYTIME, problems=3), "P1", tmp_path, speed=20.0,
                  driver=in_session(lambda s: None))
     [folder] = raised.value.folders
+    return folder
+
+
+def test_an_interrupt_raised_while_the_session_is_written_leaves_a_killed_sessions_files(
+        tmp_path, monkeypatch):
+    """An interrupt raised inside the closing (where signals cannot be held off) closed a
+    second time on closed sinks: a traceback, exit 1. Now the journal and the 'running' record
+    stay, as after a kill (study analyze reads them)."""
+    calls = []
+
+    def interrupted_once():
+        calls.append(1)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+
+    folder = closed_with(monkeypatch, tmp_path, interrupted_once)
     assert len(calls) == 1  # closed once
     assert json.loads((folder / "session.json").read_text())["status"] == "running"
     journal = read_events(folder / "session.events.arrows").table.to_pandas()
@@ -757,19 +768,7 @@ def test_ctrl_c_while_the_session_is_written_leaves_a_killed_sessions_files(tmp_
 def test_a_ctrl_c_while_the_session_is_written_waits_until_it_is(tmp_path, monkeypatch):
     """Ctrl-C (a real SIGINT) as the session's files are written is held off until they are:
     cut in between, the folder was neither a written session nor a killed one."""
-    from study.live import app
-
-    finish = app.finish_journal
-
-    def signalled(*args, **kwargs):
-        os.kill(os.getpid(), signal.SIGINT)  # (arrives once the files are written)
-        return finish(*args, **kwargs)
-
-    monkeypatch.setattr(app, "finish_journal", signalled)
-    with pytest.raises(app.LiveInterrupted) as raised:
-        run_live(protocol(ANYTIME, problems=3), "P1", tmp_path, speed=20.0,
-                 driver=in_session(lambda s: None))
-    [folder] = raised.value.folders
+    folder = closed_with(monkeypatch, tmp_path, lambda: os.kill(os.getpid(), signal.SIGINT))
     record = json.loads((folder / "session.json").read_text())
     assert record["status"] == "complete" and record["problems"] == 3
     assert (folder / "problems.parquet").is_file() and (folder / "load.parquet").is_file()
