@@ -226,13 +226,16 @@ def _quiet_dask() -> None:
         logging.getLogger(name).setLevel(logging.CRITICAL)
     # A Future of the closed client may be collected at exit and fail in its __del__
     # ('Future' object has no attribute '_client'): printed by Python itself as an ignored
-    # exception with its traceback (seen once under load), under the sweep's message.
+    # exception with its traceback (seen once under load), under the sweep's message. Only
+    # that is dropped; the hook stays for the process (the exit is where it is needed).
     if not getattr(sys.unraisablehook, "quiets_dask", False):
         previous = sys.unraisablehook
 
         def hook(unraisable) -> None:
-            if not (getattr(unraisable.object, "__module__", None) or "").startswith(
-                    "distributed"):
+            source = getattr(unraisable.object, "__module__", None) or ""
+            from_dask = source == "distributed" or source.startswith("distributed.")
+            if not (from_dask and getattr(unraisable.object, "__name__", "") == "__del__"
+                    and unraisable.exc_type is AttributeError):
                 previous(unraisable)
 
         hook.quiets_dask = True

@@ -377,11 +377,13 @@ def _teacher_file_problem(data: dict) -> str | None:
     return None  # (the rest of the file is not read: a protocol with one teacher may serve)
 
 
-def _teacher_preset(reader: _Reader, name: str, table: dict, depth: int = 0) -> TeacherConfig:
+def _teacher_preset(reader: _Reader, name: str, table: dict,
+                    read: tuple[Path, ...] = ()) -> TeacherConfig:
     """``[teachers.NAME]``, or ``file = "..."``: the ``[teachers.X]`` of a TOML file (such as
     the one ``study calibrate`` writes), relative to the protocol. That teacher may name a file
-    in turn (relative to its own file). A mistake inside a file is reported against that file,
-    its line and key."""
+    in turn, and a replay teacher its session, relative to its own file (``read``: the files
+    read so far, for a loop). A mistake inside a file is reported against that file, its line
+    and key."""
     path = f"teachers.{name}"
     if "file" not in table:
         return reader.build(TeacherConfig, {"label": name, **table}, path)
@@ -407,20 +409,19 @@ def _teacher_preset(reader: _Reader, name: str, table: dict, depth: int = 0) -> 
         reader.fail(f"{path}.file", f"expected one [teachers.X] table in {spec}, found "
                     f"{wrong}")
     (inner, teacher), = data["teachers"].items()
-    if "file" in teacher:  # a teacher file naming another (a protocol's teacher, say)
-        if depth >= _TEACHER_FILE_DEPTH:
-            reader.fail(f"{path}.file", f"{spec}: expected teacher files that end, found "
-                        f"more than {_TEACHER_FILE_DEPTH} naming one another (a loop?)")
-        chained = _teacher_preset(_Reader(str(spec), text, base_dir=spec.parent), inner,
-                                  teacher, depth + 1)
-        return dataclasses.replace(chained, label=name)
     # the file's own reader: its messages name the file, its line and its key
-    return _Reader(str(spec), text, base_dir=None).build(
-        TeacherConfig, {"label": name, **teacher}, f"teachers.{inner}")
-
-
-#: How many teacher files may name one another before it is taken for a loop.
-_TEACHER_FILE_DEPTH = 8
+    own = _Reader(str(spec), text, base_dir=spec.parent)
+    if "file" in teacher:  # a teacher file naming another (a protocol's teacher, say)
+        if spec.resolve() in read:
+            chain = " -> ".join(str(f) for f in (*read, spec.resolve()))
+            reader.fail(f"{path}.file", f"expected teacher files that end, found a loop: "
+                        f"{chain}")
+        chained = _teacher_preset(own, inner, teacher, (*read, spec.resolve()))
+        return dataclasses.replace(chained, label=name)
+    config = own.build(TeacherConfig, {"label": name, **teacher}, f"teachers.{inner}")
+    if config.kind is TeacherKind.REPLAY and config.session:  # (found from its own file)
+        config = dataclasses.replace(config, session=_resolve_session(own, config.session))
+    return config
 
 
 def _table_type(key: str) -> type:

@@ -243,7 +243,8 @@ def open_run_folder(folder: Path, protocol: Protocol) -> None:
     existing = folder / "protocol.toml"
     if existing.is_file():
         try:
-            held = tomllib.loads(existing.read_text())
+            text = existing.read_text()
+            held = tomllib.loads(text)
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise RunFolderError(f"{existing}: expected the run's resolved protocol (TOML), "
                                  f"found a damaged file ({exc}); run into a new folder") from None
@@ -252,9 +253,9 @@ def open_run_folder(folder: Path, protocol: Protocol) -> None:
             # the broadest first (the protocol's name before one condition's learner setting)
             differences.sort(key=lambda text: text.split(":")[0].count(".") +
                              text.split(":")[0].count("["))
-            if not existing.read_text().startswith("# Resolved"):
-                # (what dump_protocol writes, run.json or not: a first run may have failed
-                # before writing that; this is a protocol file of one's own)
+            ran = ((folder / "run.json").exists() or (folder / "sessions").is_dir()
+                   or text.startswith("# Resolved"))  # (what dump_protocol writes)
+            if not ran:  # (a first run may fail before run.json: its protocol tells it)
                 raise RunFolderError(f"{existing}: expected a run folder's resolved protocol, "
                                      f"found a protocol file of one's own; run into a new "
                                      f"folder")

@@ -246,6 +246,12 @@ def test_a_teacher_file_may_name_another(tmp_path):
                     '[conditions.teaching]\ntiming = "anytime"\nbudget = 2\nteacher = "x"\n')
     teacher = load_protocol(path).conditions[0].teaching.teacher
     assert (teacher.kind.value, teacher.error_rate, teacher.name) == ("noisy_oracle", 0.2, "x")
+    # a replay teacher's session, too, is found from its own file (through the chain)
+    (tmp_path / "fits" / "sess.events.arrows").write_bytes(b"")
+    (tmp_path / "fits" / "fitted.toml").write_text('[teachers.f]\nkind = "replay"\n'
+                                                   'session = "sess.events.arrows"\n')
+    teacher = load_protocol(path).conditions[0].teaching.teacher
+    assert teacher.session == str((tmp_path / "fits" / "sess.events.arrows").resolve())
 
 
 @pytest.mark.parametrize(("file", "content", "fragment"), [
@@ -262,8 +268,10 @@ def test_a_teacher_file_may_name_another(tmp_path):
     ('"t.toml"', b'# fitted\n[teachers.p]\nkind = "bogus"\n',
      "t.toml, line 3: teachers.p.kind: expected one of"),
     # a teacher file may name another, relative to itself: a missing one is named there
-    ('"t.toml"', b'[teachers.p]\nfile = "other.toml"\n', "t.toml, line 2: teachers.p.file: "),
-    ('"t.toml"', b'[teachers.p]\nfile = "t.toml"\n', "naming one another (a loop?)"),
+    ('"t.toml"', b'[teachers.p]\nfile = "other.toml"\n', "other.toml: expected a readable "
+                                                          "teacher file, found: No such file"),
+    ('"t.toml"', b'[teachers.p]\nfile = "t.toml"\n', "expected teacher files that end, "
+                                                     "found a loop: "),
 ])
 def test_a_teacher_file_that_is_wrong_is_named(tmp_path, file, content, fragment):
     if content is not None:

@@ -432,6 +432,10 @@ def test_export_never_overwrites_the_recording_and_names_a_bad_out(recorded, tmp
                 capsys.readouterr().err
     assert main(["export", str(folder), "--out", str(mine), "--force"]) == 0
     assert mine.read_text().startswith("session,")
+    # an export made before exports were marked is taken for one at its default name only
+    default = folder / "anytime__000.export.parquet"
+    pa.parquet.write_table(pa.parquet.read_table(default).replace_schema_metadata({}), default)
+    assert main(["export", str(folder), "--format", "parquet"]) == 0, capsys.readouterr().err
     # a copy of a recorded event table has an export's columns, but is no export
     backup = tmp_path / "backup.parquet"
     backup.write_bytes(table.read_bytes())

@@ -185,15 +185,17 @@ def _remove_cut_copy(path: Path, readable: Path) -> None:
 EXPORT_MARK = {b"ics_study": b"export"}
 
 
-def _is_an_export(path: Path, fmt: str, columns: list[str]) -> bool:
-    """Whether ``path`` holds an event table export: a Parquet file marked as one, a CSV file
-    with the event table's header."""
+def _is_an_export(path: Path, fmt: str, columns: list[str], default: bool = False) -> bool:
+    """Whether ``path`` holds an event table export: a Parquet file marked as one (or, at the
+    ``default`` export name, with the events' columns), a CSV file with the events' header."""
     try:
         if fmt == "parquet":
             import pyarrow.parquet as pq
 
-            metadata = pq.read_schema(path).metadata or {}
-            return all(metadata.get(k) == v for k, v in EXPORT_MARK.items())
+            schema = pq.read_schema(path)
+            metadata = schema.metadata or {}
+            marked = all(metadata.get(k) == v for k, v in EXPORT_MARK.items())
+            return marked or (default and schema.names == columns)
         with open(path, encoding="utf-8") as file:
             return file.readline().rstrip("\r\n") == ",".join(columns)
     except (OSError, UnicodeDecodeError, ValueError):  # (unreadable, or not Parquet at all)
@@ -392,8 +394,11 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
         raise RunFolderError(f"--out {target}: expected a name ending {_FORMAT_SUFFIXES[fmt]} "
                              f"for --format {fmt}, found '{target.name}' (nothing was written)")
     log = read_events(files.events)
+    # (at the default name, an unmarked table of the events' columns is an export made before
+    # exports were marked)
+    default = out is None or target == files.events.with_name(files.name + _EXPORT_SUFFIXES[fmt])
     if (not force and not is_stream(target) and target.exists()
-            and not _is_an_export(target, fmt, log.table.column_names)):
+            and not _is_an_export(target, fmt, log.table.column_names, default)):
         raise RunFolderError(f"--out {target}: expected a new file or an earlier export, found "
                              f"another file there (nothing was written; --force writes over it)")
     if fmt == "parquet":
