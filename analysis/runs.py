@@ -19,6 +19,7 @@ import pyarrow.parquet as pq
 
 from study.errors import RunFolderError, StudyError
 from study.protocol import Protocol
+from study.recording.files import live_session_status
 from study.recording.table import JOURNAL_SUFFIX, read_events
 from study.results import PROBLEM_SCHEMA, t_quantile_975
 from study.sweep import stored_protocol
@@ -66,12 +67,9 @@ def load_run(folder: Path) -> Run:
     if table_file.is_file():
         problems = _read(table_file)
         complete = record.get("status", "complete") == "complete"
-        session_record = folder / "session.json"  # a live session's folder: its own status
-        if not record_file.is_file() and session_record.is_file():
-            try:
-                complete = json.loads(session_record.read_text()).get("status") == "complete"
-            except (OSError, ValueError):
-                complete = False
+        if not record_file.is_file() and (folder / "session.json").is_file():
+            # a live session's folder: its own status
+            complete = live_session_status(folder) == "complete"
     else:
         # a session's problems file is written last: it marks the session as finished; a
         # session cut short left a journal, whose problem_end events give its finished problems

@@ -402,8 +402,10 @@ def live_ended_early(protocol: str, participant: str, from_part: int, parts: int
                      folders: list[Path]) -> str | None:
     """Where a live run that ended early (the person quit) ended, and the command that goes
     on from there; None for a run that did all its parts."""
+    from study.recording.files import live_session_status
+
     last = from_part + len(folders) - 1  # the last part a session was started for
-    cut = bool(folders) and _live_status(folders[-1]) != "complete"
+    cut = bool(folders) and live_session_status(folders[-1]) != "complete"
     if not cut and last >= parts:
         return None
 
@@ -417,14 +419,6 @@ def live_ended_early(protocol: str, participant: str, from_part: int, parts: int
                 f"{go_on(last)}" + (f"; to go on after it: {go_on(last + 1)}"
                                     if last < parts else ""))
     return f"the run ended after part {last} of {parts}; to go on: {go_on(last + 1)}"
-
-
-def _live_status(folder: Path) -> str | None:
-    """A live session's status in its session.json (None: none to read)."""
-    try:
-        return json.loads((folder / "session.json").read_text()).get("status")
-    except (OSError, ValueError):
-        return None
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
@@ -497,10 +491,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"study: error: {os_error_text(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
+        from study.sweep import finish_hint
+
         folder = getattr(exc, "folder", None)
         if folder is not None:  # a sweep: say how to pick it up again
             print(f"study: interrupted: {exc}; the finished ones are kept in {folder}; to "
-                  f"finish: {study_hint('run', folder / 'protocol.toml', '--run-dir', folder)}",
+                  f"finish: {finish_hint(folder)}",
                   file=sys.stderr)
         else:
             print("study: interrupted; what was recorded so far is kept", file=sys.stderr)

@@ -23,6 +23,7 @@ docs/load-model.md gives every definition.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass
@@ -174,6 +175,10 @@ class _Counts:
     answered: int = 0
     missed: int = 0
     interventions: int = 0
+
+    def __add__(self, other: _Counts) -> _Counts:
+        return _Counts(*(a + b for a, b in zip(dataclasses.astuple(self),
+                                               dataclasses.astuple(other))))
 
 
 class ScheduledSession:
@@ -373,16 +378,12 @@ class ScheduledSession:
         spent = self.tally.spent
         *_, load_index = load_shares(self.load, window, spent["teaching"], self.tally.vigilance,
                                      spent["waiting"], empty=0.0)
-        # the problem in progress counted too (the teacher may leave in mid-problem)
-        totals, now = self.totals, self._counts
-        for name, value in (("teach_count", totals.taught + now.taught),
-                            ("teaching_s", spent["teaching"]),
+        so_far = self.totals + self._counts  # (the teacher may leave in mid-problem)
+        for name, value in (("teach_count", so_far.taught), ("teaching_s", spent["teaching"]),
                             ("vigilance_s", self.tally.vigilance),
-                            ("waiting_s", spent["waiting"]),
-                            ("requests", totals.requests + now.requests),
-                            ("answered", totals.answered + now.answered),
-                            ("missed", totals.missed + now.missed),
-                            ("interventions", totals.interventions + now.interventions),
+                            ("waiting_s", spent["waiting"]), ("requests", so_far.requests),
+                            ("answered", so_far.answered), ("missed", so_far.missed),
+                            ("interventions", so_far.interventions),
                             ("load_index", load_index)):
             self.recorder.emit("metric", detail=name, value=float(value))
 

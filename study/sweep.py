@@ -233,6 +233,11 @@ def new_run_folder(out: Path, protocol: Protocol) -> Path:
     return folder
 
 
+def finish_hint(folder: Path) -> str:
+    """The command that finishes (resumes) the sweep in a run folder, as hints print it."""
+    return study_hint("run", folder / "protocol.toml", "--run-dir", folder)
+
+
 def open_run_folder(folder: Path, protocol: Protocol) -> None:
     """Make ``folder`` ready for ``protocol``: new, or holding an earlier run of the same one.
 
@@ -617,7 +622,7 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
             raise RunFolderError(
                 f"{os_error_text(exc)}; the {record['sessions_done']} finished session(s) are "
                 f"kept in {folder}; to finish: "
-                f"{study_hint('run', folder / 'protocol.toml', '--run-dir', folder)}") from None
+                f"{finish_hint(folder)}") from None
         except BaseException:
             record.update(status="interrupted", updated=_now())
             _write_record(folder, record)
@@ -634,7 +639,7 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
             f"{len(failures)} of {len(everything)} sessions failed:\n  {shown}{more}\n"
             f"the other {record['sessions_done']} are in {folder} (tracebacks in run.json); "
             f"to retry the failed ones: "
-            f"{study_hint('run', folder / 'protocol.toml', '--run-dir', folder)}", failures, folder)
+            f"{finish_hint(folder)}", failures, folder)
     try:
         summary = _combine(folder, protocol)
     except KeyboardInterrupt:  # (Ctrl-C or SIGTERM while the tables are combined)
@@ -799,8 +804,7 @@ class SweepStatus:
         # finished by the same command, which combines them)
         unfinished = self.done < self.total or not self.status.startswith("complete")
         if unfinished and not self.in_progress:
-            lines.append("to finish: " + study_hint("run", self.folder / "protocol.toml",
-                                                    "--run-dir", self.folder))
+            lines.append("to finish: " + finish_hint(self.folder))
         return "\n".join(lines)
 
 

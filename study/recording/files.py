@@ -10,6 +10,7 @@ was cut short, the journal ``NAME.events.arrows`` it left. ``study replay`` and
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -202,15 +203,26 @@ def _is_an_export(path: Path, fmt: str, columns: list[str], default: bool = Fals
         return False
 
 
+def live_session_status(folder: Path) -> str | None:
+    """A live session's status, as its ``session.json`` says (None: none to read)."""
+    try:
+        return json.loads((folder / "session.json").read_text()).get("status")
+    except (OSError, ValueError):
+        return None
+
+
+def _problems_counted(ends: int, trials: int, word: str) -> str:
+    """``N <word>`` of ``ends`` problem ends, the teaching trials said apart (pre-teaching's
+    trials are problems -T..-1 of the tables)."""
+    return f"{ends - trials} {word}" + (f" and {trials} teaching trial(s)" if trials else "")
+
+
 def session_status(files: SessionFiles) -> str:
     """One line on how far the session's record goes."""
     if files.events is not None:
         log = read_events(files.events)
         ends = log.table.filter(pc.equal(log.table.column("kind"), "problem_end"))
         trials = pc.sum(pc.equal(ends.column("detail"), "teach")).as_py() or 0
-        # pre-teaching's trials are problems -T..-1 of the tables: said apart from the problems
-        and_trials = f" and {trials} teaching trial(s)" if trials else ""
-        problems = ends.num_rows - trials
         steps = log.count("step")
         if ends.num_rows == 0 and steps == 0 and log.table.num_rows > 2:
             # an interactions-detail session: its problems are in the run's problems table
@@ -219,18 +231,19 @@ def session_status(files: SessionFiles) -> str:
             return f"{kept}; the session ended normally" if log.complete else \
                 f"{kept}; the session was cut short"
         if log.complete:
-            return (f"{files.name}: {problems} problems{and_trials}, {steps} steps; the session "
-                    f"ended normally")
-        return (f"{files.name}: the session was cut short - its record holds {problems} finished "
-                f"problem(s){and_trials} and {steps} step(s)")
+            return (f"{files.name}: {_problems_counted(ends.num_rows, trials, 'problems')}, "
+                    f"{steps} steps; the session ended normally")
+        return (f"{files.name}: the session was cut short - its record holds "
+                f"{_problems_counted(ends.num_rows, trials, 'finished problem(s)')} and "
+                f"{steps} step(s)")
     summary = read_rrd(files.rrd)
     summary.discard_copy()  # (only its counts are needed here)
-    problems = summary.events.get("problem_end", 0) - summary.trials
-    and_trials = f" and {summary.trials} teaching trial(s)" if summary.trials else ""
+    ends = summary.events.get("problem_end", 0)
     if summary.complete:
-        return f"{files.name}: {problems} problems{and_trials}; the session ended normally"
-    return (f"{files.name}: the session was cut short - its recording holds {problems} "
-            f"finished problem(s){and_trials}")
+        return (f"{files.name}: {_problems_counted(ends, summary.trials, 'problems')}; the "
+                f"session ended normally")
+    return (f"{files.name}: the session was cut short - its recording holds "
+            f"{_problems_counted(ends, summary.trials, 'finished problem(s)')}")
 
 
 def viewer_command() -> list[str]:
@@ -380,7 +393,8 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
                              f"({files.name}{TABLE_SUFFIX}), found none")
     if fmt is None:
         fmt = "parquet" if out is not None and out.suffix.lower() == ".parquet" else "csv"
-    target = out or files.events.with_name(files.name + _EXPORT_SUFFIXES[fmt])
+    default_target = files.events.with_name(files.name + _EXPORT_SUFFIXES[fmt])
+    target = out or default_target
     if target.is_dir():
         raise RunFolderError(f"--out {target}: expected a file to write, found a folder")
     if not target.parent.is_dir():
@@ -396,9 +410,9 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
     log = read_events(files.events)
     # (at the default name, an unmarked table of the events' columns is an export made before
     # exports were marked)
-    default = out is None or target == files.events.with_name(files.name + _EXPORT_SUFFIXES[fmt])
     if (not force and not is_stream(target) and target.exists()
-            and not _is_an_export(target, fmt, log.table.column_names, default)):
+            and not _is_an_export(target, fmt, log.table.column_names,
+                                  default=target == default_target)):
         raise RunFolderError(f"--out {target}: expected a new file or an earlier export, found "
                              f"another file there (nothing was written; --force writes over it)")
     if fmt == "parquet":
