@@ -48,10 +48,7 @@ def cluster(tmp_path_factory):
          "1", "--no-dashboard", "--host", "127.0.0.1"], stdout=logs[1],
         stderr=subprocess.STDOUT)
     try:
-        deadline = time.monotonic() + 60
-        while not scheduler_file.is_file() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        address = json.loads(scheduler_file.read_text())["address"]
+        address = _address_from(scheduler_file, scheduler, deadline=time.monotonic() + 60)
         with Client(address, timeout=30) as client:
             client.wait_for_workers(2, timeout=60)
         yield address
@@ -65,6 +62,21 @@ def cluster(tmp_path_factory):
                 process.kill()
         for log in logs:
             log.close()
+
+
+def _address_from(scheduler_file: Path, scheduler: subprocess.Popen, *, deadline: float) -> str:
+    """The address in the scheduler's file, once the file is whole.
+
+    The scheduler opens the file and then writes its JSON (not atomically): a read between the
+    two finds an empty or partial file, so it is read again until it parses.
+    """
+    while time.monotonic() < deadline and scheduler.poll() is None:
+        try:
+            return json.loads(scheduler_file.read_text())["address"]
+        except (FileNotFoundError, json.JSONDecodeError, KeyError):
+            time.sleep(0.1)
+    raise RuntimeError(f"the Dask scheduler wrote no address to {scheduler_file} "
+                       f"(exit code {scheduler.poll()}; see scheduler.log beside it)")
 
 
 def small_protocol(**changes) -> Protocol:
