@@ -140,17 +140,21 @@ def test_a_visual_request_is_missed_by_a_teacher_looking_away(one_cell):
     assert metrics(result).answered == 0
 
 
-def _corridor_learner(world: Woods) -> XCS:
+def _corridor_learner(world: Woods, *, east_from_c1: bool = False) -> XCS:
     # The learner's best action at c2 is W (wrong: away from the food); p_explr = 0 makes even
-    # explore problems take the best action.
+    # explore problems take the best action. ``east_from_c1``: at c1 its best action is E.
     learner = XCS(XCSConfig(p_explr=0.0), seed=0)
-    c2 = world.grid.cell(1, 2)
-    learner.add_classifier(sensor_string(int(world.tables.sensors[c2])), 6, prediction=1000.0,
-                           fitness=100.0)
+    rules = [((1, 2), 6)] + ([((1, 1), 2)] if east_from_c1 else [])
+    for (row, col), action in rules:
+        cell = world.grid.cell(row, col)
+        learner.add_classifier(sensor_string(int(world.tables.sensors[cell])), action,
+                               prediction=1000.0, fitness=100.0)
     return learner
 
 
-def test_an_intervention_acts_on_the_state_it_finds(tmp_path):
+def _corridor_session(tmp_path, human: HumanFactors = STEADY, *, east_from_c1: bool = False):
+    """A corridor session that starts at c2, whose learner moves W there (wrong); returns the
+    session's result and the cells c1, c2."""
     path = tmp_path / "corridor.txt"
     path.write_text(CORRIDOR)
     grid = load_map(path)
@@ -158,11 +162,15 @@ def test_an_intervention_acts_on_the_state_it_finds(tmp_path):
     seed = next(s for s in range(1000)
                 if Woods(grid, rng=np.random.default_rng(s)).draw_start() == c2)
     world = Woods(grid, rng=np.random.default_rng(seed))
-    cond = condition(str(path), timing=Timing.ANYTIME, budget=1)
+    cond = condition(str(path), human, timing=Timing.ANYTIME, budget=1)
     built = build_session(cond, 0, run_seed=1, problems=4, world=world,
-                          learner=_corridor_learner(world))
+                          learner=_corridor_learner(world, east_from_c1=east_from_c1))
     built.scheduler.run()
-    result = built.result()
+    return built.result(), c1, c2
+
+
+def test_an_intervention_acts_on_the_state_it_finds(tmp_path):
+    result, c1, c2 = _corridor_session(tmp_path)
     events = result.events.to_pandas()
     # start at c2 (t = 2), the wrong move W lands on c1 at t = 3 and is seen; 0.5 s later the
     # teacher steps in - the robot is on c1 by then, and the intervention teaches c1's move E
@@ -183,6 +191,27 @@ def test_an_intervention_acts_on_the_state_it_finds(tmp_path):
     assert m.responding_s == pytest.approx(0.5)
     assert m.teaching_s == pytest.approx(1.0)
     assert m.vigilance_s == pytest.approx(1.5)
+
+
+def test_an_intervention_slower_than_a_step_acts_where_the_robot_has_moved_on(tmp_path):
+    slow = dataclasses.replace(STEADY, rt_median_s=1.7)
+    result, c1, c2 = _corridor_session(tmp_path, slow, east_from_c1=True)
+    events = result.events.to_pandas()
+    # The wrong move W lands on c1 at t = 3 and is seen; while the teacher reacts (1.7 s) the
+    # robot makes its own next move, E back to c2 (t = 3-4), and is deciding its next step
+    # there when the teacher steps in at 4.7 s: the intervention teaches c2's move, E, not the
+    # move of c1 where the wrong move was seen.
+    intervention = events[events["kind"] == "intervention"].iloc[0]
+    assert intervention["sim_time"] == pytest.approx(4.7)
+    assert intervention["latency_s"] == pytest.approx(1.7)
+    assert intervention["cell"] == c2 != c1
+    assert intervention["action"] == 2
+    assert events[events["kind"] == "taught"]["cell"].tolist() == [c2]
+    # responding from the wrong move to the intervention, through the robot's own move
+    assert (3.0, "responding") in states(result) and (4.7, "teaching") in states(result)
+    m = metrics(result)
+    assert (m.interventions, m.responding_s, m.teaching_s) == (1, pytest.approx(1.7),
+                                                                pytest.approx(1.0))
 
 
 @pytest.mark.parametrize("timing", [Timing.PASSIVE, Timing.ANYTIME])
