@@ -129,6 +129,16 @@ def cheapest(table: pd.DataFrame, target_steps: float | None) -> Target:
     return Target(target_steps, how, reaching.sort_values("load_index").iloc[0], len(reaching))
 
 
+def target_table(target: Target, table: pd.DataFrame, set_by: str) -> pd.DataFrame:
+    """The appropriate point as one row: the target (``target_steps``, ``set_by``), how many
+    teaching conditions reached it, and the cheapest one's row of the condition table (its
+    columns empty where none did, or where the run has no target)."""
+    row = {"target_steps": target.steps, "set_by": set_by, "reached": target.reached}
+    cheapest_row = target.cheapest if target.cheapest is not None else \
+        pd.Series(index=table.columns, dtype=object)
+    return pd.DataFrame([{**row, **cheapest_row.to_dict()}])
+
+
 # ------------------------------------------------------------------------------------------
 # figures
 
@@ -282,6 +292,9 @@ def section(run: Run, load: pd.DataFrame, out: Path, target_steps: float | None
     frontier = pareto(table)
     frontier.to_csv(out / "pareto.csv", index=False)
     target = cheapest(table, target_steps)
+    set_by = ("--target-steps" if target_steps is not None
+              else f"default: {1 - DEFAULT_TARGET_SHARE:.0%} fewer early steps than no teaching")
+    target_table(target, table, set_by).to_csv(out / "target.csv", index=False)
     made = [
         clock_curves(run, table, out / "clock_steps_to_food.png"),
         load_vs_performance(table, out / "load_vs_performance.png",
@@ -331,7 +344,8 @@ def section(run: Run, load: pd.DataFrame, out: Path, target_steps: float | None
     lines += [""]
     for path in made:
         lines += [f"![{path.stem}]({path.relative_to(out)})", ""]
-    lines += ["Tables: `load_by_condition.csv`, `pareto.csv`; per session: the run folder's "
+    lines += ["Tables: `load_by_condition.csv`, `pareto.csv`, `target.csv` (the appropriate "
+              "point); per session: the run folder's "
               "`load.parquet`, and every event in `events.parquet`.", ""]
     return lines, made
 

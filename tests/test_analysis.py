@@ -338,13 +338,27 @@ def test_the_pareto_frontier_is_not_dominated(timing_run):
 
 
 def test_a_target_names_the_cheapest_condition_that_reaches_it(timing_run):
-    folder, _ = timing_run
+    folder, first = timing_run
+    # the default target of the first analysis: 25% below no teaching's early steps
+    default = pd.read_csv(first.folder / "target.csv")
+    conditions = pd.read_csv(first.folder / "load_by_condition.csv").set_index("condition")
+    assert default.loc[0, "set_by"] == "default: 25% fewer early steps than no teaching"
+    assert default.loc[0, "target_steps"] == pytest.approx(
+        0.75 * conditions.loc["none", "early_steps"])
     result = analyze(folder, folder / "again", target_steps=100.0)  # every condition reaches
     table = pd.read_csv(result.folder / "load_by_condition.csv")
     taught = table[table["timing"] != "none"].sort_values("load_index")
     assert f"the cheapest is **{taught.iloc[0]['condition']}**" in result.report.read_text()
+    target = pd.read_csv(result.folder / "target.csv")
+    assert len(target) == 1 and target.loc[0, "condition"] == taught.iloc[0]["condition"]
+    assert (target.loc[0, "target_steps"], target.loc[0, "set_by"], target.loc[0, "reached"]) \
+        == (100.0, "--target-steps", len(taught))
+    assert target.loc[0, "load_index"] == pytest.approx(taught.iloc[0]["load_index"])
     never = analyze(folder, folder / "never", target_steps=0.5)
     assert "no teaching condition reached it" in never.report.read_text()
+    missed = pd.read_csv(never.folder / "target.csv")
+    assert missed.loc[0, "reached"] == 0 and missed["condition"].isna().all()
+    assert set(table.columns) <= set(missed.columns)  # the same columns, empty
 
 
 def test_a_timing_run_without_no_teaching_has_no_default_target(timing_run, tmp_path):
