@@ -5,7 +5,10 @@ problems. ``bare`` is a plain loop (sense, decide, act, world step, reward). ``s
 SimPy session with a simulated human teacher in anytime teaching who stays available the whole
 run and has budget enough never to run out, so every step is a robot process step on the
 clock (a timeout, the teacher judging the move, and now and then an intervention), recorded
-through the recorder. Target: scheduled >= 1/3 of bare.
+through the recorder. It is timed whole, as a sweep runs it (``BuiltSession.run``: the clock,
+then the recording closed - its event table made from the rows kept in memory - and the
+session's tables and load); the part on the clock alone is printed beside it, as the figures
+before 2026-12-20 were (they left the closing out). Target: scheduled >= 1/3 of bare.
 
 ``taught inline`` is a second reference: the same learner taught by the same simulated person,
 in a plain loop without the scheduler - a wrong move the person notices (judged, lapses and
@@ -101,18 +104,23 @@ def taught_inline(problems: int, seed: int) -> tuple[int, float, int]:
     return steps, time.perf_counter() - begin, interventions
 
 
-def scheduled(problems: int, seed: int, judging: bool = True) -> tuple[int, float, int]:
-    """``judging=False``: a scripted teacher that judges no move (the scheduler's own cost)."""
+def scheduled(problems: int, seed: int, judging: bool = True) -> tuple[int, float, int, float]:
+    """(steps, seconds, interventions, seconds on the clock alone) of a whole session, as
+    ``BuiltSession.run`` runs it; ``judging=False``: a scripted teacher that judges no move
+    (the scheduler's own cost)."""
     teacher = PERSON if judging else TeacherConfig(kind=TeacherKind.SCRIPTED, moves=(0,))
     teaching = TeachingConfig(timing=Timing.ANYTIME, budget=10**9, teacher=teacher)
     condition = Condition(name="bench", teaching=teaching,
                           clock=ClockConfig(available_s=1e12))
     built = build_session(condition, 0, run_seed=seed, problems=problems)
     begin = time.perf_counter()
+    built.recorder.emit("session_start", detail=condition.name)  # (BuiltSession.run, in two)
     built.scheduler.run()
-    seconds = time.perf_counter() - begin
-    rows = built.rows.frame("bench", 0)
-    return int(rows["steps"].sum()), seconds, int(rows["interventions"].sum())
+    clock_end = time.perf_counter()
+    rows = built.close().problems  # the event table's columns are made here
+    end = time.perf_counter()
+    return (int(rows["steps"].sum()), end - begin, int(rows["interventions"].sum()),
+            clock_end - begin)
 
 
 def main() -> None:
@@ -140,8 +148,8 @@ def main() -> None:
         judged = scheduled(args.problems, args.seed)
         quiet = scheduled(args.problems, args.seed, judging=False)
         rounds.append((steps / seconds, inline[0] / inline[1], judged[0] / judged[1],
-                       quiet[0] / quiet[1], inline[2], judged[2]))
-    bare_rate, inline_rate, judged_rate, quiet_rate, inline_taught, interventions = (
+                       quiet[0] / quiet[1], inline[2], judged[2], judged[0] / judged[3]))
+    bare_rate, inline_rate, judged_rate, quiet_rate, inline_taught, interventions, clock_rate = (
         np.array(column) for column in zip(*rounds))
 
     def ratios(rates: np.ndarray, reference: np.ndarray) -> str:
@@ -160,6 +168,8 @@ def main() -> None:
           "steps/s")
     print(f"  scheduled (simulated human) / bare, per round: {ratios(judged_rate, bare_rate)}"
           f"   (target: >= 1/3)")
+    print(f"  the same, its part on the clock alone (the recording not closed): "
+          f"{ratios(clock_rate, bare_rate)}")
     print(f"  scheduled (simulated human) / taught inline, per round: "
           f"{ratios(judged_rate, inline_rate)}")
     print(f"  without interventions / bare: {ratios(quiet_rate, bare_rate)}")

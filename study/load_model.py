@@ -897,21 +897,42 @@ class LoadMetrics:
         return {name: getattr(self, name) for name in self.__slots__}
 
 
-def _intervals(times: np.ndarray, values: list, end: float) -> list[tuple[float, float, object]]:
-    out = []
-    for i, (start, value) in enumerate(zip(times, values)):
-        stop = times[i + 1] if i + 1 < len(times) else end
-        stop = min(stop, end)
-        if stop > start:
-            out.append((float(start), float(stop), value))
-    return out
+def _stretches(times: np.ndarray, end: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each entry of a timeline lasts until the next one, the last until ``end``, all cut at
+    ``end``: returns the starts and stops of the stretches that are not empty, and which
+    entries they belong to (a mask)."""
+    starts = np.asarray(times, dtype=np.float64)
+    stops = np.empty_like(starts)
+    stops[:-1] = starts[1:]
+    stops[-1:] = end
+    np.minimum(stops, end, out=stops)
+    kept = stops > starts
+    return starts[kept], stops[kept], kept
 
 
-def _overlap(a: list[tuple[float, float]], b: list[tuple[float, float]]) -> float:
+def _in_order_sum(values: np.ndarray, start: float = 0.0) -> float:
+    """``start`` plus ``values`` added one by one in their order - the float a Python loop of
+    ``+=`` gives (a cumulative sum is sequential; ``np.sum`` adds pairwise, and Python 3.12's
+    ``sum()`` compensates, so either could differ in the last bits from the tables so far)."""
+    if values.size == 0:
+        return start
+    return float(np.cumsum(np.concatenate(([start], values)))[-1])
+
+
+#: rows of the first timeline taken at a time in :func:`_overlap` (bounds its memory)
+_OVERLAP_CHUNK = 4096
+
+
+def _overlap(starts: np.ndarray, stops: np.ndarray, other_starts: np.ndarray,
+             other_stops: np.ndarray) -> float:
+    """The total time two sets of intervals overlap, every pair's overlap added in order (each
+    interval of the first set with every one of the second)."""
     total = 0.0
-    for s1, e1 in a:
-        for s2, e2 in b:
-            total += max(0.0, min(e1, e2) - max(s1, s2))
+    for first in range(0, starts.size, _OVERLAP_CHUNK):
+        chunk = slice(first, first + _OVERLAP_CHUNK)
+        shared = (np.minimum(stops[chunk, None], other_stops[None, :])
+                  - np.maximum(starts[chunk, None], other_starts[None, :]))
+        total = _in_order_sum(np.maximum(shared, 0.0).ravel(), total)
     return total
 
 
@@ -933,6 +954,10 @@ def load_shares(weights: LoadConfig, window: float, teaching_s: float, vigilance
     return physical, mental, weights.w_physical * physical + weights.w_mental * mental
 
 
+#: the event table's columns that :func:`load_metrics` reads
+LOAD_COLUMNS = ("seq", "kind", "sim_time", "state", "on", "latency_s", "problem")
+
+
 def load_metrics(events: pd.DataFrame, *, available_s: float, session_end: float | None = None,
                  weights: LoadConfig | None = None) -> LoadMetrics:
     """The load metrics of one session, computed from its event table alone.
@@ -946,20 +971,29 @@ def load_metrics(events: pd.DataFrame, *, available_s: float, session_end: float
     if session_end is None:
         session_end = log_end(events)
     window = min(available_s, session_end)
-    events = events.sort_values("seq")
-    states = events[events["kind"] == "teacher_state"]
-    timeline = _intervals(states["sim_time"].to_numpy(), states["state"].tolist(), window)
-    spent = {state.value: 0.0 for state in TeacherState}
-    for start, stop, state in timeline:
-        spent[state] += stop - start
-    ready_rows = events[events["kind"] == "ready"]
-    ready = [(s, e) for s, e, on in _intervals(ready_rows["sim_time"].to_numpy(),
-                                               ready_rows["on"].tolist(), window) if on]
-    alert = [(s, e) for s, e, state in timeline if state in ("watching", "responding")]
-    vigilance = _overlap(alert, ready)
-    latencies = events.loc[events["kind"].isin(["answer", "intervention"]), "latency_s"]
+    events = events[list(LOAD_COLUMNS)].sort_values("seq")
+    # Every event kind's rows found with one pass over the kinds (a comparison of the kind
+    # column per kind costs several times that on the event tables of long sessions).
+    codes, kinds = pd.factorize(events["kind"])
+
+    def of_kind(*names: str) -> np.ndarray:
+        wanted = [code for code, kind in enumerate(kinds) if kind in names]
+        return np.isin(codes, wanted)
+
+    states = events[of_kind("teacher_state")]
+    starts, stops, kept = _stretches(states["sim_time"].to_numpy(), window)
+    spent_in = states["state"].to_numpy(dtype=object)[kept]
+    lasted = stops - starts
+    spent = {state.value: _in_order_sum(lasted[spent_in == state.value])
+             for state in TeacherState}
+    ready_rows = events[of_kind("ready")]
+    ready_starts, ready_stops, ready_kept = _stretches(ready_rows["sim_time"].to_numpy(), window)
+    on = ready_rows["on"].to_numpy(dtype=bool)[ready_kept]
+    alert = (spent_in == "watching") | (spent_in == "responding")
+    vigilance = _overlap(starts[alert], stops[alert], ready_starts[on], ready_stops[on])
+    latencies = events.loc[of_kind("answer", "intervention"), "latency_s"]
     latencies = latencies.dropna().to_numpy(dtype=float)
-    taught = events[events["kind"] == "taught"]
+    taught = events[of_kind("taught")]
     teaching_s = spent["teaching"]
     physical, mental, load_index = load_shares(weights, window, teaching_s, vigilance,
                                                spent["waiting"], empty=math.nan)
@@ -968,15 +1002,15 @@ def load_metrics(events: pd.DataFrame, *, available_s: float, session_end: float
         teach_count=int(len(taught)),
         teaching_trials=int(taught["problem"].nunique()),
         teaching_s=teaching_s,
-        input_events=int((events["kind"] == "input").sum()),
+        input_events=int(of_kind("input").sum()),
         waiting_s=spent["waiting"],
         vigilance_s=vigilance,
         responding_s=spent["responding"],
         watching_s=spent["watching"],
-        requests=int((events["kind"] == "request").sum()),
-        answered=int((events["kind"] == "answer").sum()),
-        missed=int((events["kind"] == "miss").sum()),
-        interventions=int((events["kind"] == "intervention").sum()),
+        requests=int(of_kind("request").sum()),
+        answered=int(of_kind("answer").sum()),
+        missed=int(of_kind("miss").sum()),
+        interventions=int(of_kind("intervention").sum()),
         latency_mean_s=float(latencies.mean()) if latencies.size else math.nan,
         latency_p95_s=float(np.percentile(latencies, 95)) if latencies.size else math.nan,
         physical=physical,

@@ -21,7 +21,7 @@ import simpy
 import simpy.rt
 
 from study.ics import XCS, Mode
-from study.load_model import ProblemRecord, ScheduledSession, load_metrics
+from study.load_model import LOAD_COLUMNS, ProblemRecord, ScheduledSession, load_metrics
 from study.protocol import Condition
 from study.recording import JOURNAL_SUFFIX, Detail, JournalSink, Recorder, TableSink
 from study.seeding import session_seeds
@@ -116,6 +116,10 @@ class BuiltSession:
         """Run the session to its end, close its recording, return its tables."""
         self.recorder.emit("session_start", detail=self.condition.name)
         self.scheduler.run()
+        return self.close()
+
+    def close(self) -> SessionResult:
+        """Close the recording of a session that has run, and return its tables."""
         self.recorder.close()
         return self.result()
 
@@ -124,7 +128,8 @@ class BuiltSession:
         env = self.scheduler.env
         self.recorder.flush(force=True)
         events = self.sink.table()
-        interactions = events.drop_columns(["prediction"]).filter(
+        # (only the columns the load is computed from: the steps' columns are most of the table)
+        interactions = events.select(list(LOAD_COLUMNS)).filter(
             pc.not_equal(events.column("kind"), "step"))
         load = load_metrics(interactions.to_pandas(),
                             available_s=self.condition.clock.available_s, session_end=env.now,

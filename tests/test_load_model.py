@@ -12,7 +12,7 @@ import pytest
 import simpy.rt
 
 from study.ics import XCS, XCSConfig
-from study.load_model import ClockConfig, LoadMetrics, load_metrics
+from study.load_model import ClockConfig, LoadMetrics, TeacherState, load_metrics
 from study.protocol import Condition, WorldConfig
 from study.session import RecordingPlan, build_session, run_session
 from study.teachers import DwellModel, HumanFactors, ReactionModel
@@ -275,6 +275,53 @@ def test_the_load_table_is_re_derived_from_the_written_event_table(tmp_path):
         assert again.requests == rows["requests"].sum()
         assert again.answered == rows["answered"].sum()
         assert again.missed == rows["missed"].sum()
+
+
+def _loop_reference(events: pd.DataFrame, window: float) -> tuple[dict, float]:
+    """Time in each state and vigilance, the plain way: every stretch in a loop."""
+    def stretches(rows, column):
+        times, values = rows["sim_time"].tolist(), rows[column].tolist()
+        for i, (start, value) in enumerate(zip(times, values)):
+            stop = min(times[i + 1] if i + 1 < len(times) else window, window)
+            if stop > start:
+                yield start, stop, value
+
+    states = list(stretches(events[events["kind"] == "teacher_state"], "state"))
+    spent = {state.value: 0.0 for state in TeacherState}
+    for start, stop, state in states:
+        spent[state] += stop - start
+    ready = [(s, e) for s, e, on in stretches(events[events["kind"] == "ready"], "on") if on]
+    vigilance = 0.0
+    for s1, e1, state in states:
+        if state in ("watching", "responding"):
+            for s2, e2 in ready:
+                vigilance += max(0.0, min(e1, e2) - max(s1, s2))
+    return spent, vigilance
+
+
+def test_the_load_of_a_long_random_timeline_is_that_of_a_plain_loop():
+    # More teacher states than the overlap takes at a time, the policy's readiness switched
+    # on and off many times, stretches of very different lengths, and the window ending inside
+    # the log: the same floats.
+    rng = np.random.default_rng(1)
+    n_states, n_ready = 20000, 40
+    state_times = np.cumsum(rng.lognormal(0.0, 2.0, n_states))
+    times = np.concatenate([state_times,
+                            np.sort(rng.uniform(0, state_times[-1], n_ready))])
+    kinds = ["teacher_state"] * n_states + ["ready"] * n_ready
+    names = [state.value for state in TeacherState]
+    states = [names[i] for i in rng.integers(len(names), size=n_states)] + [None] * n_ready
+    ready = [None] * n_states + [bool(i % 2 == 0) for i in range(n_ready)]
+    events = pd.DataFrame({"kind": kinds, "sim_time": times, "state": states, "on": ready,
+                           "latency_s": np.nan, "problem": 0}).sort_values("sim_time")
+    events["seq"] = np.arange(len(events))
+    window = float(times[:n_states].max() * 0.8)
+    m = load_metrics(events, available_s=window, session_end=times.max())
+    spent, vigilance = _loop_reference(events, window)
+    assert m.window_s == window
+    assert (m.waiting_s, m.watching_s, m.responding_s, m.teaching_s) == (
+        spent["waiting"], spent["watching"], spent["responding"], spent["teaching"])
+    assert m.vigilance_s == vigilance > 0
 
 
 def test_the_same_processes_run_on_the_real_time_clock():

@@ -109,6 +109,8 @@ STAMP_FIELDS = ("session", "seq", "sim_time", "wall_time", "step", "problem", "k
 EVENT_FIELDS = tuple(name for name in EVENT_SCHEMA.names if name not in STAMP_FIELDS)
 #: (interned, as keyword names are: emit() checks every event's fields against this set)
 _KNOWN = frozenset(sys.intern(name) for name in EVENT_FIELDS)
+#: the columns a recorded row may set (all but the session, which is the same in every row)
+_ROW_COLUMNS = tuple(name for name in EVENT_SCHEMA.names if name != "session")
 #: Kinds that only a ``full`` recorder keeps.
 FULL_ONLY = frozenset({"step", "problem_end", "mode", "metric"})
 #: Kinds after which the recorder flushes (teaching events and problem ends).
@@ -332,11 +334,17 @@ class Recorder:
         parts = []
         if self._rows:
             # Column by column: pyarrow's from_pylist is some 20x slower on these wide rows.
+            # A row holds a handful of the schema's columns, so each row fills in its own
+            # fields of columns made empty (None; a simulated session's wall time NaN) rather
+            # than every column asking every row.
             rows = self._rows
-            columns = {name: [row.get(name) for row in rows] for name in EVENT_SCHEMA.names
-                       if name not in ("session", "wall_time")}
-            columns["session"] = [self.session] * len(rows)
-            columns["wall_time"] = [row.get("wall_time", math.nan) for row in rows]
+            n = len(rows)
+            columns = {name: [None] * n for name in _ROW_COLUMNS}
+            columns["wall_time"] = [math.nan] * n
+            for i, row in enumerate(rows):
+                for name, value in row.items():
+                    columns[name][i] = value
+            columns["session"] = [self.session] * n
             parts.append(pa.RecordBatch.from_pydict(columns, schema=EVENT_SCHEMA))
         if self._step_chunks:
             parts.append(_TraceChunk.batch(self._step_chunks).to_batch(self.session))
