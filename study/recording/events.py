@@ -336,16 +336,19 @@ class Recorder:
             # Column by column: pyarrow's from_pylist is some 20x slower on these wide rows.
             # A row holds a handful of the schema's columns, so each row fills in its own
             # fields of columns made empty (None; a simulated session's wall time NaN) rather
-            # than every column asking every row.
+            # than every column asking every row, and a column no row holds is made null.
             rows = self._rows
             n = len(rows)
-            columns = {name: [None] * n for name in _ROW_COLUMNS}
+            held = set().union(*rows)
+            columns = {name: [None] * n for name in _ROW_COLUMNS if name in held}
             columns["wall_time"] = [math.nan] * n
             for i, row in enumerate(rows):
                 for name, value in row.items():
                     columns[name][i] = value
             columns["session"] = [self.session] * n
-            parts.append(pa.RecordBatch.from_pydict(columns, schema=EVENT_SCHEMA))
+            arrays = [pa.array(columns[f.name], f.type) if f.name in columns
+                      else pa.nulls(n, f.type) for f in EVENT_SCHEMA]
+            parts.append(pa.RecordBatch.from_arrays(arrays, schema=EVENT_SCHEMA))
         if self._step_chunks:
             parts.append(_TraceChunk.batch(self._step_chunks).to_batch(self.session))
         if len(parts) == 1:
