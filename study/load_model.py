@@ -919,8 +919,8 @@ def _in_order_sum(values: np.ndarray, start: float = 0.0) -> float:
     return float(np.cumsum(np.concatenate(([start], values)))[-1])
 
 
-#: rows of the first timeline taken at a time in :func:`_overlap` (bounds its memory)
-_OVERLAP_CHUNK = 4096
+#: pairs of intervals :func:`_overlap` compares at a time (bounds its memory)
+_OVERLAP_PAIRS = 1 << 20
 
 
 def _overlap(starts: np.ndarray, stops: np.ndarray, other_starts: np.ndarray,
@@ -928,8 +928,9 @@ def _overlap(starts: np.ndarray, stops: np.ndarray, other_starts: np.ndarray,
     """The total time two sets of intervals overlap, every pair's overlap added in order (each
     interval of the first set with every one of the second)."""
     total = 0.0
-    for first in range(0, starts.size, _OVERLAP_CHUNK):
-        chunk = slice(first, first + _OVERLAP_CHUNK)
+    rows = max(1, _OVERLAP_PAIRS // max(1, other_starts.size))
+    for first in range(0, starts.size, rows):
+        chunk = slice(first, first + rows)
         shared = (np.minimum(stops[chunk, None], other_stops[None, :])
                   - np.maximum(starts[chunk, None], other_starts[None, :]))
         total = _in_order_sum(np.maximum(shared, 0.0).ravel(), total)
@@ -955,7 +956,8 @@ def load_shares(weights: LoadConfig, window: float, teaching_s: float, vigilance
 
 
 #: the event table's columns that :func:`load_metrics` reads
-LOAD_COLUMNS = ("seq", "kind", "sim_time", "state", "on", "latency_s", "problem")
+LOAD_EVENT_COLUMNS = ("seq", "kind", "sim_time", "state", "on", "latency_s", "problem")
+_STATES = frozenset(state.value for state in TeacherState)
 
 
 def load_metrics(events: pd.DataFrame, *, available_s: float, session_end: float | None = None,
@@ -971,36 +973,43 @@ def load_metrics(events: pd.DataFrame, *, available_s: float, session_end: float
     if session_end is None:
         session_end = log_end(events)
     window = min(available_s, session_end)
-    events = events[list(LOAD_COLUMNS)].sort_values("seq")
-    # Every event kind's rows found with one pass over the kinds (a comparison of the kind
-    # column per kind costs several times that on the event tables of long sessions).
+    events = events[list(LOAD_EVENT_COLUMNS)].sort_values("seq")
+    # Every event kind's rows found with one pass over the kinds, and the columns read as
+    # arrays (comparing the kind column per kind, and selecting rows of the frame per kind,
+    # cost several times that on the event tables of long sessions).
     codes, kinds = pd.factorize(events["kind"])
 
     def of_kind(*names: str) -> np.ndarray:
         wanted = [code for code, kind in enumerate(kinds) if kind in names]
         return np.isin(codes, wanted)
 
-    states = events[of_kind("teacher_state")]
-    starts, stops, kept = _stretches(states["sim_time"].to_numpy(), window)
-    spent_in = states["state"].to_numpy(dtype=object)[kept]
+    times = events["sim_time"].to_numpy(dtype=np.float64, na_value=np.nan)
+    is_state = of_kind("teacher_state")
+    starts, stops, kept = _stretches(times[is_state], window)
+    spent_in = events["state"].to_numpy(dtype=object)[is_state][kept]
+    unknown = set(pd.unique(spent_in)) - _STATES
+    if unknown:
+        raise ValueError(f"teacher_state event(s) with unknown state {sorted(map(str, unknown))}"
+                         f"; known: {', '.join(sorted(_STATES))}")
     lasted = stops - starts
     spent = {state.value: _in_order_sum(lasted[spent_in == state.value])
              for state in TeacherState}
-    ready_rows = events[of_kind("ready")]
-    ready_starts, ready_stops, ready_kept = _stretches(ready_rows["sim_time"].to_numpy(), window)
-    on = ready_rows["on"].to_numpy(dtype=bool)[ready_kept]
+    is_ready = of_kind("ready")
+    ready_starts, ready_stops, ready_kept = _stretches(times[is_ready], window)
+    on = events["on"].to_numpy(dtype=object)[is_ready][ready_kept].astype(bool)
     alert = (spent_in == "watching") | (spent_in == "responding")
     vigilance = _overlap(starts[alert], stops[alert], ready_starts[on], ready_stops[on])
-    latencies = events.loc[of_kind("answer", "intervention"), "latency_s"]
-    latencies = latencies.dropna().to_numpy(dtype=float)
-    taught = events[of_kind("taught")]
+    latencies = events["latency_s"].to_numpy(dtype=np.float64, na_value=np.nan)[
+        of_kind("answer", "intervention")]
+    latencies = latencies[~np.isnan(latencies)]
+    is_taught = of_kind("taught")
     teaching_s = spent["teaching"]
     physical, mental, load_index = load_shares(weights, window, teaching_s, vigilance,
                                                spent["waiting"], empty=math.nan)
     return LoadMetrics(
         window_s=window,
-        teach_count=int(len(taught)),
-        teaching_trials=int(taught["problem"].nunique()),
+        teach_count=int(is_taught.sum()),
+        teaching_trials=int(events.loc[is_taught, "problem"].nunique()),
         teaching_s=teaching_s,
         input_events=int(of_kind("input").sum()),
         waiting_s=spent["waiting"],

@@ -21,7 +21,7 @@ import simpy
 import simpy.rt
 
 from study.ics import XCS, Mode
-from study.load_model import LOAD_COLUMNS, ProblemRecord, ScheduledSession, load_metrics
+from study.load_model import LOAD_EVENT_COLUMNS, ProblemRecord, ScheduledSession, load_metrics
 from study.protocol import Condition
 from study.recording import JOURNAL_SUFFIX, Detail, JournalSink, Recorder, TableSink
 from study.seeding import session_seeds
@@ -129,7 +129,7 @@ class BuiltSession:
         self.recorder.flush(force=True)
         events = self.sink.table()
         # (only the columns the load is computed from: the steps' columns are most of the table)
-        interactions = events.select(list(LOAD_COLUMNS)).filter(
+        interactions = events.select(list(LOAD_EVENT_COLUMNS)).filter(
             pc.not_equal(events.column("kind"), "step"))
         load = load_metrics(interactions.to_pandas(),
                             available_s=self.condition.clock.available_s, session_end=env.now,

@@ -324,6 +324,14 @@ def test_the_load_of_a_long_random_timeline_is_that_of_a_plain_loop():
     assert m.vigilance_s == vigilance > 0
 
 
+def test_a_log_with_an_unknown_teacher_state_is_refused_by_name():
+    events = pd.DataFrame({"seq": [0, 1, 2], "kind": ["teacher_state"] * 3,
+                           "sim_time": [0.0, 1.0, 2.0], "state": ["watching", "asleep", "away"],
+                           "on": None, "latency_s": np.nan, "problem": 0})
+    with pytest.raises(ValueError, match=r"unknown state \['asleep'\]; known: away, "):
+        load_metrics(events, available_s=10.0, session_end=3.0)
+
+
 def test_the_same_processes_run_on_the_real_time_clock():
     """A 3-second real-time session takes 3 s of wall time (+/- 0.1 s)."""
     env = simpy.rt.RealtimeEnvironment(factor=1.0, strict=False)
