@@ -108,32 +108,36 @@ class Target:
     how: str
     cheapest: pd.Series | None
     reached: int
+    set_by: str  #: what set the target, in plain words (for target.csv)
 
 
 def cheapest(table: pd.DataFrame, target_steps: float | None) -> Target:
     """The reaching condition with the lowest load index (the default target: 25% below no
     teaching's early steps)."""
     if target_steps is None:
+        set_by = f"default: {1 - DEFAULT_TARGET_SHARE:.0%} fewer early steps than no teaching"
         baseline = table[table["timing"] == "none"]
         if baseline.empty:
             return Target(math.nan, "no no-teaching condition to set the default target by",
-                          None, 0)
+                          None, 0, set_by)
         target_steps = DEFAULT_TARGET_SHARE * float(baseline["early_steps"].iloc[0])
-        how = (f"{1 - DEFAULT_TARGET_SHARE:.0%} fewer early steps than no teaching "
+        how = (f"{set_by.removeprefix('default: ')} "
                f"(`study analyze --target-steps X` sets another)")
     else:
+        set_by = "--target-steps"
         how = "given with --target-steps"
     reaching = table[(table["timing"] != "none") & (table["early_steps"] <= target_steps)]
     if reaching.empty:
-        return Target(target_steps, how, None, 0)
-    return Target(target_steps, how, reaching.sort_values("load_index").iloc[0], len(reaching))
+        return Target(target_steps, how, None, 0, set_by)
+    return Target(target_steps, how, reaching.sort_values("load_index").iloc[0], len(reaching),
+                  set_by)
 
 
-def target_table(target: Target, table: pd.DataFrame, set_by: str) -> pd.DataFrame:
+def target_table(target: Target, table: pd.DataFrame) -> pd.DataFrame:
     """The appropriate point as one row: the target (``target_steps``, ``set_by``), how many
     teaching conditions reached it, and the cheapest one's row of the condition table (its
     columns empty where none did, or where the run has no target)."""
-    row = {"target_steps": target.steps, "set_by": set_by, "reached": target.reached}
+    row = {"target_steps": target.steps, "set_by": target.set_by, "reached": target.reached}
     cheapest_row = target.cheapest if target.cheapest is not None else \
         pd.Series(index=table.columns, dtype=object)
     return pd.DataFrame([{**row, **cheapest_row.to_dict()}])
@@ -292,9 +296,7 @@ def section(run: Run, load: pd.DataFrame, out: Path, target_steps: float | None
     frontier = pareto(table)
     frontier.to_csv(out / "pareto.csv", index=False)
     target = cheapest(table, target_steps)
-    set_by = ("--target-steps" if target_steps is not None
-              else f"default: {1 - DEFAULT_TARGET_SHARE:.0%} fewer early steps than no teaching")
-    target_table(target, table, set_by).to_csv(out / "target.csv", index=False)
+    target_table(target, table).to_csv(out / "target.csv", index=False)
     made = [
         clock_curves(run, table, out / "clock_steps_to_food.png"),
         load_vs_performance(table, out / "load_vs_performance.png",

@@ -114,8 +114,7 @@ def scheduled(problems: int, seed: int, judging: bool = True) -> tuple[int, floa
                           clock=ClockConfig(available_s=1e12))
     built = build_session(condition, 0, run_seed=seed, problems=problems)
     begin = time.perf_counter()
-    built.recorder.emit("session_start", detail=condition.name)  # (BuiltSession.run, in two)
-    built.scheduler.run()
+    built.run_clock()  # (BuiltSession.run, in its two halves)
     clock_end = time.perf_counter()
     rows = built.close().problems  # the event table's columns are made here
     end = time.perf_counter()

@@ -114,9 +114,13 @@ class BuiltSession:
 
     def run(self) -> SessionResult:
         """Run the session to its end, close its recording, return its tables."""
+        self.run_clock()
+        return self.close()
+
+    def run_clock(self) -> None:
+        """The first half of :meth:`run`: the session on its clock, to its end."""
         self.recorder.emit("session_start", detail=self.condition.name)
         self.scheduler.run()
-        return self.close()
 
     def close(self) -> SessionResult:
         """Close the recording of a session that has run, and return its tables."""

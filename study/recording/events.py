@@ -109,8 +109,9 @@ STAMP_FIELDS = ("session", "seq", "sim_time", "wall_time", "step", "problem", "k
 EVENT_FIELDS = tuple(name for name in EVENT_SCHEMA.names if name not in STAMP_FIELDS)
 #: (interned, as keyword names are: emit() checks every event's fields against this set)
 _KNOWN = frozenset(sys.intern(name) for name in EVENT_FIELDS)
-#: the columns a recorded row may set (all but the session, which is the same in every row)
-_ROW_COLUMNS = tuple(name for name in EVENT_SCHEMA.names if name != "session")
+#: the columns a recorded row may set, but for the wall time (NaN where unset): not the
+#: session, the same in every row
+_ROW_COLUMNS = tuple(name for name in EVENT_SCHEMA.names if name not in ("session", "wall_time"))
 #: Kinds that only a ``full`` recorder keeps.
 FULL_ONLY = frozenset({"step", "problem_end", "mode", "metric"})
 #: Kinds after which the recorder flushes (teaching events and problem ends).
