@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
 import simpy
 
 from study.errors import ConfigError
@@ -957,12 +959,36 @@ def load_shares(weights: LoadConfig, window: float, teaching_s: float, vigilance
 
 #: the event table's columns that :func:`load_metrics` reads
 LOAD_EVENT_COLUMNS = ("seq", "kind", "sim_time", "state", "on", "latency_s", "problem")
-_STATES = frozenset(state.value for state in TeacherState)
+#: the teacher's states, in the order of the codes :func:`load_metrics` gives them
+_STATE_NAMES = tuple(state.value for state in TeacherState)
+#: the kinds :func:`load_metrics` counts, in the order of their codes
+_LOAD_KINDS = ("teacher_state", "ready", "answer", "intervention", "taught", "input",
+               "request", "miss")
 
 
-def load_metrics(events: pd.DataFrame, *, available_s: float, session_end: float | None = None,
+def _column(table: pa.Table, name: str, fill) -> np.ndarray:
+    """A column as a NumPy array, its nulls ``fill`` (all of it for a column of nulls alone,
+    which a DataFrame's column of None becomes)."""
+    column = table.column(name)
+    if pa.types.is_null(column.type):
+        return np.full(len(column), fill)
+    return pc.fill_null(column, fill).to_numpy(zero_copy_only=False)
+
+
+def _codes(table: pa.Table, name: str, values: tuple[str, ...]) -> np.ndarray:
+    """A string column as the index of each value in ``values`` (-1: null or none of them)."""
+    column = table.column(name)
+    if pa.types.is_null(column.type):
+        return np.full(len(column), -1)
+    found = pc.index_in(column, value_set=pa.array(values, column.type))
+    return pc.fill_null(found, -1).to_numpy(zero_copy_only=False)
+
+
+def load_metrics(events: pd.DataFrame | pa.Table, *, available_s: float,
+                 session_end: float | None = None,
                  weights: LoadConfig | None = None) -> LoadMetrics:
-    """The load metrics of one session, computed from its event table alone.
+    """The load metrics of one session, computed from its event table alone (a DataFrame or
+    an Arrow table with the columns :data:`LOAD_EVENT_COLUMNS`, in any order of rows).
 
     The window is the teacher's availability, cut at the session's end (``session_end``, by
     default the time of the log's ``session_end`` event, or its last event for a log cut
@@ -970,36 +996,40 @@ def load_metrics(events: pd.DataFrame, *, available_s: float, session_end: float
     length.
     """
     weights = weights or LoadConfig()
-    if session_end is None:
-        session_end = log_end(events)
+    if isinstance(events, pd.DataFrame):
+        if session_end is None:
+            session_end = log_end(events)
+        events = pa.Table.from_pandas(events[list(LOAD_EVENT_COLUMNS)], preserve_index=False)
+    elif session_end is None:
+        session_end = log_end(events.select(["kind", "sim_time"]).to_pandas())
     window = min(available_s, session_end)
-    events = events[list(LOAD_EVENT_COLUMNS)].sort_values("seq")
-    # Every event kind's rows found with one pass over the kinds, and the columns read as
-    # arrays (comparing the kind column per kind, and selecting rows of the frame per kind,
-    # cost several times that on the event tables of long sessions).
-    codes, kinds = pd.factorize(events["kind"])
+    # In Arrow and NumPy, the strings made codes in compiled code: pandas' object and string
+    # columns (compared per kind and per state) cost several times that on long sessions.
+    order = np.argsort(events.column("seq").to_numpy(zero_copy_only=False), kind="stable")
+    kinds = _codes(events, "kind", _LOAD_KINDS)[order]
 
     def of_kind(*names: str) -> np.ndarray:
-        wanted = [code for code, kind in enumerate(kinds) if kind in names]
-        return np.isin(codes, wanted)
+        return np.isin(kinds, [_LOAD_KINDS.index(name) for name in names])
 
-    times = events["sim_time"].to_numpy(dtype=np.float64, na_value=np.nan)
+    times = _column(events, "sim_time", np.nan).astype(np.float64)[order]
     is_state = of_kind("teacher_state")
     starts, stops, kept = _stretches(times[is_state], window)
-    spent_in = events["state"].to_numpy(dtype=object)[is_state][kept]
-    unknown = set(pd.unique(spent_in)) - _STATES
-    if unknown:
+    spent_in = _codes(events, "state", _STATE_NAMES)[order][is_state][kept]
+    if (spent_in < 0).any():
+        states = events.column("state").to_numpy(zero_copy_only=False)[order][is_state][kept]
+        unknown = set(states[spent_in < 0])
         raise ValueError(f"teacher_state event(s) with unknown state {sorted(map(str, unknown))}"
-                         f"; known: {', '.join(sorted(_STATES))}")
+                         f"; known: {', '.join(sorted(_STATE_NAMES))}")
     lasted = stops - starts
-    spent = {state.value: _in_order_sum(lasted[spent_in == state.value])
-             for state in TeacherState}
+    spent = {name: _in_order_sum(lasted[spent_in == code])
+             for code, name in enumerate(_STATE_NAMES)}
     is_ready = of_kind("ready")
     ready_starts, ready_stops, ready_kept = _stretches(times[is_ready], window)
-    on = events["on"].to_numpy(dtype=object)[is_ready][ready_kept].astype(bool)
-    alert = (spent_in == "watching") | (spent_in == "responding")
+    on = _column(events, "on", False).astype(bool)[order][is_ready][ready_kept]
+    alert = ((spent_in == _STATE_NAMES.index("watching"))
+             | (spent_in == _STATE_NAMES.index("responding")))
     vigilance = _overlap(starts[alert], stops[alert], ready_starts[on], ready_stops[on])
-    latencies = events["latency_s"].to_numpy(dtype=np.float64, na_value=np.nan)[
+    latencies = _column(events, "latency_s", np.nan).astype(np.float64)[order][
         of_kind("answer", "intervention")]
     latencies = latencies[~np.isnan(latencies)]
     is_taught = of_kind("taught")
@@ -1009,7 +1039,8 @@ def load_metrics(events: pd.DataFrame, *, available_s: float, session_end: float
     return LoadMetrics(
         window_s=window,
         teach_count=int(is_taught.sum()),
-        teaching_trials=int(events.loc[is_taught, "problem"].nunique()),
+        teaching_trials=int(pc.count_distinct(events.column("problem").take(
+            order[is_taught])).as_py()),
         teaching_s=teaching_s,
         input_events=int(of_kind("input").sum()),
         waiting_s=spent["waiting"],

@@ -135,7 +135,7 @@ class BuiltSession:
         # (only the columns the load is computed from: the steps' columns are most of the table)
         interactions = events.select(list(LOAD_EVENT_COLUMNS)).filter(
             pc.not_equal(events.column("kind"), "step"))
-        load = load_metrics(interactions.to_pandas(),
+        load = load_metrics(interactions,
                             available_s=self.condition.clock.available_s, session_end=env.now,
                             weights=self.condition.load).as_dict()
         return SessionResult(self.rows.frame(self.condition.name, self.experiment), events,

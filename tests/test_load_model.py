@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pytest
 import simpy.rt
 
@@ -322,6 +323,22 @@ def test_the_load_of_a_long_random_timeline_is_that_of_a_plain_loop():
     assert (m.waiting_s, m.watching_s, m.responding_s, m.teaching_s) == (
         spent["waiting"], spent["watching"], spent["responding"], spent["teaching"])
     assert m.vigilance_s == vigilance > 0
+    # An Arrow table, as a session's own closing passes it, its rows in any order (a flushed
+    # batch holds its compiled steps after its other events), gives the same floats.
+    shuffled = pa.Table.from_pandas(events.sample(frac=1.0, random_state=0),
+                                    preserve_index=False)
+    assert load_metrics(shuffled, available_s=window, session_end=times.max()) == m
+
+
+def test_a_sessions_load_is_that_of_its_event_table_read_as_a_data_frame():
+    # The closing computes the load from the Arrow table in memory; calibration and tests
+    # pass DataFrames read back: both ways give the same metrics.
+    cond = condition("woods2", HumanFactors(watch_mean_s=20.0, away_mean_s=10.0),
+                     timing=Timing.ANYTIME, budget=30)
+    result = run_session(cond, 0, run_seed=3, problems=60)
+    again = load_metrics(result.events.to_pandas(), available_s=cond.clock.available_s)
+    assert again == metrics(result)
+    assert again.interventions > 0 and again.vigilance_s > 0
 
 
 def test_a_log_with_an_unknown_teacher_state_is_refused_by_name():

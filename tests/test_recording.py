@@ -4,6 +4,7 @@ Rerun's own reader, replay and export, and nothing lost when a session is killed
 from __future__ import annotations
 
 import collections
+import math
 import os
 import re
 import shutil
@@ -222,6 +223,30 @@ def test_the_recorder_checks_fields_and_keeps_interactions_only_by_default():
     recorder.close()
     assert kind_counts(sink.table()) == {"request": 1, "session_end": 1}
     assert sink.table().column("sim_time").to_pylist() == [1.5, 1.5]
+
+
+def test_a_teacher_state_is_the_same_row_from_state_event_or_emit():
+    # state_event() keeps the state in its own place of the event's tuple, emit() among the
+    # fields: one batch of both, with other kinds between, has each field in its own row.
+    sink = TableSink()
+    clock = iter([0, 1.0, 2.5, 4.0])  # (a clock that starts at an integer)
+    recorder = Recorder("s", [sink], now=lambda: next(clock))
+    recorder.state_event("watching")
+    recorder.emit("teacher_state", state="responding")
+    recorder.problem, recorder.step = 3, 7
+    recorder.emit("intervention", action=2, latency_s=0.5, cell=9)
+    recorder.state_event("teaching")
+    recorder.flush(force=True)
+    rows = sink.table().to_pylist()
+    assert [(r["seq"], r["sim_time"], r["kind"], r["state"], r["action"], r["problem"],
+             r["step"]) for r in rows] == [
+        (0, 0.0, "teacher_state", "watching", None, 0, 0),
+        (1, 1.0, "teacher_state", "responding", None, 0, 0),
+        (2, 2.5, "intervention", None, 2, 3, 7),
+        (3, 4.0, "teacher_state", "teaching", None, 3, 7)]
+    assert {r["session"] for r in rows} == {"s"}
+    assert all(math.isnan(r["wall_time"]) for r in rows)
+    assert sink.table().schema == EVENT_SCHEMA
 
 
 def test_a_journal_cut_mid_write_is_read_up_to_its_last_batch(tmp_path):

@@ -109,9 +109,8 @@ STAMP_FIELDS = ("session", "seq", "sim_time", "wall_time", "step", "problem", "k
 EVENT_FIELDS = tuple(name for name in EVENT_SCHEMA.names if name not in STAMP_FIELDS)
 #: (interned, as keyword names are: emit() checks every event's fields against this set)
 _KNOWN = frozenset(sys.intern(name) for name in EVENT_FIELDS)
-#: the columns a recorded row may set, but for the wall time (NaN where unset): not the
-#: session, the same in every row
-_ROW_COLUMNS = tuple(name for name in EVENT_SCHEMA.names if name not in ("session", "wall_time"))
+#: the fields of an event that has no others (a teacher_state event's state has its own place)
+_NO_FIELDS: dict[str, Any] = {}
 #: Kinds that only a ``full`` recorder keeps.
 FULL_ONLY = frozenset({"step", "problem_end", "mode", "metric"})
 #: Kinds after which the recorder flushes (teaching events and problem ends).
@@ -230,7 +229,9 @@ class Recorder:
         self.defer = False
         self._due = False
         self._seq = 0
-        self._rows: list[dict[str, Any]] = []  # events one by one (step API steps included)
+        #: events one by one (step API steps included), each a tuple of its stamps, its state
+        #: (teacher_state events; else None) and its other fields (a dict; else _NO_FIELDS)
+        self._events: list[tuple] = []
         self._step_chunks: list[_TraceChunk] = []  # steps of compiled problems, in columns
         self._last_flush = -math.inf
         self._closed = False
@@ -245,18 +246,14 @@ class Recorder:
             unknown = sorted(set(fields) - _KNOWN)
             raise ValueError(f"event '{kind}' has unknown field(s) {unknown}; known: "
                              f"{', '.join(EVENT_FIELDS)}")
-        # The keyword dict is this call's own: stamped in place. The session (the same in
-        # every row), a simulated session's NaN wall time and the float type of a clock that
-        # started at an integer are left to the batch: this is the scheduler's hottest call.
-        fields["seq"] = seq = self._seq
+        # A tuple of the stamps beside the keyword dict: a flush makes the stamps into columns
+        # at once, and fills in only the fields. The session (the same in every event) and the
+        # float type of a clock that started at an integer are left to the batch: this is the
+        # scheduler's hottest call but one.
+        seq = self._seq
         self._seq = seq + 1
-        fields["sim_time"] = self.now()
-        if self.live:
-            fields["wall_time"] = time.time()
-        fields["step"] = self.step
-        fields["problem"] = self.problem
-        fields["kind"] = kind
-        self._rows.append(fields)
+        self._events.append((seq, self.now(), time.time() if self.live else math.nan,
+                             self.step, self.problem, kind, None, fields))
         if kind in FLUSH_AFTER:
             if self.defer:
                 self._due = True
@@ -266,16 +263,15 @@ class Recorder:
     def state_event(self, state: str) -> None:
         """Record a ``teacher_state`` event, the row ``emit("teacher_state", state=state)`` makes.
 
-        The scheduler's most frequent event (every change of the teacher's state) with its one
-        field known, so without emit()'s keyword dict to check and widen. A kind that both
-        details keep and that asks for no flush.
+        The scheduler's most frequent event (every change of the teacher's state, some 60% of
+        a session's events), with its one field in its own place of the tuple, so without a
+        keyword dict to check and fill in. A kind that both details keep and that asks for no
+        flush.
         """
-        row = {"state": state, "seq": self._seq, "sim_time": self.now(), "step": self.step,
-               "problem": self.problem, "kind": "teacher_state"}
-        if self.live:  # (stamped as emit() stamps: the batch fills in the rest)
-            row["wall_time"] = time.time()
-        self._rows.append(row)
-        self._seq += 1
+        seq = self._seq
+        self._seq = seq + 1
+        self._events.append((seq, self.now(), time.time() if self.live else math.nan,
+                             self.step, self.problem, "teacher_state", state, _NO_FIELDS))
 
     def trace(self, trace, *, start_s: float, step_s: float) -> None:
         """Record the steps of a compiled problem (:class:`study.ics.xcs.ProblemTrace`) at once
@@ -297,15 +293,13 @@ class Recorder:
         """Record one step taken through the step API (``full`` detail only)."""
         if not self.full:
             return
-        row = {
-            "seq": self._seq, "sim_time": self.now(), "step": self.step,
-            "problem": self.problem, "kind": "step", "cell": cell, "observation": observation,
-            "action": action, "who": who, "reward": reward, "moved_to": moved_to,
-            "prediction": prediction.tolist(), "covered": covered}
-        if self.live:  # (stamped as emit() stamps: the batch fills in the rest)
-            row["wall_time"] = time.time()
-        self._rows.append(row)
-        self._seq += 1
+        seq = self._seq
+        self._seq = seq + 1
+        self._events.append((seq, self.now(), time.time() if self.live else math.nan,
+                             self.step, self.problem, "step", None,
+                             {"cell": cell, "observation": observation, "action": action,
+                              "who": who, "reward": reward, "moved_to": moved_to,
+                              "prediction": prediction.tolist(), "covered": covered}))
 
     # --- flushing -------------------------------------------------------------------------
 
@@ -317,44 +311,51 @@ class Recorder:
 
     def flush(self, force: bool = False) -> None:
         """Hand the pending events to every sink (now, or when the interval has passed)."""
-        if not self._rows and not self._step_chunks:
+        if not self._events and not self._step_chunks:
             return
         clock = time.monotonic()
         if not force and clock - self._last_flush < self.flush_interval_s:
             return
         self._last_flush = clock
         batch = self._batch()
-        self._rows = []
+        self._events = []
         self._step_chunks = []
         for sink in self.sinks:
             sink.write(batch)
 
     def _batch(self) -> pa.RecordBatch:
-        """The pending events as one record batch (rows, then compiled steps: readers order
-        them by ``seq``)."""
+        """The pending events as one record batch (events one by one, then compiled steps:
+        readers order them by ``seq``)."""
         parts = []
-        if self._rows:
-            # Column by column: pyarrow's from_pylist is some 20x slower on these wide rows.
-            # A row holds a handful of the schema's columns, so each row fills in its own
-            # fields of columns made empty (None; a simulated session's wall time NaN) rather
-            # than every column asking every row, and a column no row holds is made null.
-            rows = self._rows
-            n = len(rows)
-            held = set().union(*rows)
-            columns = {name: [None] * n for name in _ROW_COLUMNS if name in held}
-            columns["wall_time"] = [math.nan] * n
-            for i, row in enumerate(rows):
-                for name, value in row.items():
-                    columns[name][i] = value
-            columns["session"] = [self.session] * n
-            arrays = [pa.array(columns[f.name], f.type) if f.name in columns
-                      else pa.nulls(n, f.type) for f in EVENT_SCHEMA]
-            parts.append(pa.RecordBatch.from_arrays(arrays, schema=EVENT_SCHEMA))
+        if self._events:
+            parts.append(self._events_batch())
         if self._step_chunks:
             parts.append(_TraceChunk.batch(self._step_chunks).to_batch(self.session))
         if len(parts) == 1:
             return parts[0]
         return pa.Table.from_batches(parts, schema=EVENT_SCHEMA).combine_chunks().to_batches()[0]
+
+    def _events_batch(self) -> pa.RecordBatch:
+        """The events recorded one by one, as a record batch."""
+        seq, sim_time, wall_time, step, problem, kind, state, fields = zip(*self._events)
+        n = len(seq)
+        columns: dict[str, Any] = {
+            "session": pa.repeat(self.session, n), "seq": seq, "sim_time": sim_time,
+            "wall_time": wall_time, "step": step, "problem": problem, "kind": kind,
+            "state": state}
+        # Column by column (pyarrow's from_pylist is some 20x slower on these wide rows): each
+        # event fills in its own few fields of columns made empty, and a column no event holds
+        # is left null.
+        held = set().union(*fields)
+        for name in held:
+            columns[name] = list(state) if name == "state" else [None] * n
+        if held:
+            for i, row in enumerate(fields):
+                for name, value in row.items():
+                    columns[name][i] = value
+        arrays = [pa.array(columns[f.name], f.type) if f.name in columns else pa.nulls(n, f.type)
+                  for f in EVENT_SCHEMA]
+        return pa.RecordBatch.from_arrays(arrays, schema=EVENT_SCHEMA)
 
     def close(self, complete: bool = True) -> None:
         """Mark the end of the session (``session_end``), flush, and close every sink."""
