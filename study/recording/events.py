@@ -111,6 +111,8 @@ EVENT_FIELDS = tuple(name for name in EVENT_SCHEMA.names if name not in STAMP_FI
 _KNOWN = frozenset(sys.intern(name) for name in EVENT_FIELDS)
 #: the fields of an event that has no others (a teacher_state event's state has its own place)
 _NO_FIELDS: dict[str, Any] = {}
+#: the values a recorded event takes in the recorder's list (see Recorder._events)
+_EVENT_SLOTS = 8
 #: Kinds that only a ``full`` recorder keeps.
 FULL_ONLY = frozenset({"step", "problem_end", "mode", "metric"})
 #: Kinds after which the recorder flushes (teaching events and problem ends).
@@ -229,9 +231,13 @@ class Recorder:
         self.defer = False
         self._due = False
         self._seq = 0
-        #: events one by one (step API steps included), each a tuple of its stamps, its state
-        #: (teacher_state events; else None) and its other fields (a dict; else _NO_FIELDS)
-        self._events: list[tuple] = []
+        #: events one by one (step API steps included), _EVENT_SLOTS values each, one after
+        #: the other: its stamps, its state (teacher_state events; else None) and its other
+        #: fields (a dict; else _NO_FIELDS). One flat list rather than a tuple per event: a
+        #: tuple that stays alive is an object the garbage collector counts and visits, and
+        #: a session's tens of thousands of them set off its collections (full ones among
+        #: them); the flat list is one object, and its columns are slices of it.
+        self._events: list = []
         self._step_chunks: list[_TraceChunk] = []  # steps of compiled problems, in columns
         self._last_flush = -math.inf
         self._closed = False
@@ -246,13 +252,13 @@ class Recorder:
             unknown = sorted(set(fields) - _KNOWN)
             raise ValueError(f"event '{kind}' has unknown field(s) {unknown}; known: "
                              f"{', '.join(EVENT_FIELDS)}")
-        # A tuple of the stamps beside the keyword dict: a flush makes the stamps into columns
-        # at once, and fills in only the fields. The session (the same in every event) and the
+        # The stamps beside the keyword dict: a flush makes the stamps into columns at once,
+        # and fills in only the fields. The session (the same in every event) and the
         # float type of a clock that started at an integer are left to the batch: this is the
         # scheduler's hottest call but one.
         seq = self._seq
         self._seq = seq + 1
-        self._events.append((seq, self.now(), time.time() if self.live else math.nan,
+        self._events.extend((seq, self.now(), time.time() if self.live else math.nan,
                              self.step, self.problem, kind, None, fields))
         if kind in FLUSH_AFTER:
             if self.defer:
@@ -264,13 +270,13 @@ class Recorder:
         """Record a ``teacher_state`` event, the row ``emit("teacher_state", state=state)`` makes.
 
         The scheduler's most frequent event (every change of the teacher's state, some 60% of
-        a session's events), with its one field in its own place of the tuple, so without a
-        keyword dict to check and fill in. A kind that both details keep and that asks for no
+        a session's events), with its one field in a place of its own, so without a keyword
+        dict to check and fill in. A kind that both details keep and that asks for no
         flush.
         """
         seq = self._seq
         self._seq = seq + 1
-        self._events.append((seq, self.now(), time.time() if self.live else math.nan,
+        self._events.extend((seq, self.now(), time.time() if self.live else math.nan,
                              self.step, self.problem, "teacher_state", state, _NO_FIELDS))
 
     def trace(self, trace, *, start_s: float, step_s: float) -> None:
@@ -295,7 +301,7 @@ class Recorder:
             return
         seq = self._seq
         self._seq = seq + 1
-        self._events.append((seq, self.now(), time.time() if self.live else math.nan,
+        self._events.extend((seq, self.now(), time.time() if self.live else math.nan,
                              self.step, self.problem, "step", None,
                              {"cell": cell, "observation": observation, "action": action,
                               "who": who, "reward": reward, "moved_to": moved_to,
@@ -337,7 +343,9 @@ class Recorder:
 
     def _events_batch(self) -> pa.RecordBatch:
         """The events recorded one by one, as a record batch."""
-        seq, sim_time, wall_time, step, problem, kind, state, fields = zip(*self._events)
+        events = self._events
+        seq, sim_time, wall_time, step, problem, kind, state, fields = (
+            events[slot::_EVENT_SLOTS] for slot in range(_EVENT_SLOTS))
         n = len(seq)
         columns: dict[str, Any] = {
             "session": pa.repeat(self.session, n), "seq": seq, "sim_time": sim_time,
@@ -347,12 +355,13 @@ class Recorder:
         # event fills in its own few fields of columns made empty, and a column no event holds
         # is left null.
         held = set().union(*fields)
-        for name in held:
-            columns[name] = list(state) if name == "state" else [None] * n
+        for name in held - {"state"}:  # (the state column, a slice of its own, takes the rest)
+            columns[name] = [None] * n
         if held:
             for i, row in enumerate(fields):
-                for name, value in row.items():
-                    columns[name][i] = value
+                if row:
+                    for name, value in row.items():
+                        columns[name][i] = value
         arrays = [pa.array(columns[f.name], f.type) if f.name in columns else pa.nulls(n, f.type)
                   for f in EVENT_SCHEMA]
         return pa.RecordBatch.from_arrays(arrays, schema=EVENT_SCHEMA)
