@@ -9,6 +9,9 @@ scheduler's hot path shows here to the tenth of a percent; what it does to the t
 to be read off ``bench_scheduler.py`` (instructions are not cycles: the interpreter's code and
 the compiled kernels run at different rates).
 
+``--only clock`` counts the scheduled session's clock alone, as ``bench_scheduler.py`` prints
+its part on the clock beside the whole.
+
 Needs valgrind (``apt install valgrind``); takes some two minutes per session.
 
 Usage: python benchmarks/bench_instructions.py [--problems 2000] [--only SESSION ...]
@@ -27,8 +30,9 @@ import tempfile
 from pathlib import Path
 
 #: the sessions of bench_scheduler.py: its bare loop, taught inline loop, scheduled session with
-#: the simulated person, and scheduled session with a teacher who never steps in
-SESSIONS = ("bare", "inline", "scheduled", "quiet")
+#: the simulated person, and scheduled session with a teacher who never steps in; ``clock``: the
+#: scheduled session with the person counted on its clock alone (its recording not closed)
+SESSIONS = ("bare", "inline", "scheduled", "quiet", "clock")
 
 
 def _count(session: str, problems: int, seed: int) -> None:
@@ -37,16 +41,28 @@ def _count(session: str, problems: int, seed: int) -> None:
     import bench_scheduler as bench
 
     run = {"bare": bench.bare, "inline": bench.taught_inline, "scheduled": bench.scheduled,
-           "quiet": lambda problems, seed: bench.scheduled(problems, seed, judging=False)}[session]
+           "quiet": lambda problems, seed: bench.scheduled(problems, seed, judging=False),
+           "clock": bench.scheduled}[session]
     run(20, seed)
     run(200, seed)
+    control = ["callgrind_control", "--instr"]
+
+    def counted(work):
+        subprocess.run([*control, "on", str(os.getpid())], check=True, capture_output=True)
+        result = work()
+        subprocess.run([*control, "off", str(os.getpid())], check=True, capture_output=True)
+        return result
+
+    if session == "clock":
+        built = bench.build_scheduled(problems, seed)
+        gc.collect()  # (as below)
+        counted(built.run_clock)
+        print(f"steps {built.recorder.step}")
+        return
     # The imports leave a full collection due (see bench_scheduler.py): collected here, so that
     # it falls outside the count instead of in whichever session allocates first.
     gc.collect()
-    control = ["callgrind_control", "--instr"]
-    subprocess.run([*control, "on", str(os.getpid())], check=True, capture_output=True)
-    result = run(problems, seed)
-    subprocess.run([*control, "off", str(os.getpid())], check=True, capture_output=True)
+    result = counted(lambda: run(problems, seed))
     print(f"steps {result[0]}")
 
 
@@ -86,7 +102,7 @@ def main() -> None:
         per_step[session] = instructions / steps
         print(f"  {session:9s} {steps:7,d} steps {instructions / 1e9:7.3f} G instructions "
               f"{per_step[session] / 1e3:7.1f} k per step", flush=True)
-    for session in ("inline", "scheduled", "quiet"):
+    for session in ("inline", "scheduled", "quiet", "clock"):
         if "bare" in per_step and session in per_step:
             print(f"  {session} / bare, steps per instruction: "
                   f"{per_step['bare'] / per_step[session]:.3f}")

@@ -36,7 +36,7 @@ import numpy as np
 from study.ics import XCS, XCSConfig
 from study.load_model import ClockConfig
 from study.protocol import Condition
-from study.session import build_session, play_problem, problem_mode
+from study.session import BuiltSession, build_session, play_problem, problem_mode
 from study.teachers import Cue, HumanFactors, Situation
 from study.teaching import TeacherConfig, TeacherKind, TeachingConfig, Timing, make_teacher
 from study.world import Woods, load_map
@@ -104,15 +104,20 @@ def taught_inline(problems: int, seed: int) -> tuple[int, float, int]:
     return steps, time.perf_counter() - begin, interventions
 
 
-def scheduled(problems: int, seed: int, judging: bool = True) -> tuple[int, float, int, float]:
-    """(steps, seconds, interventions, seconds on the clock alone) of a whole session, as
-    ``BuiltSession.run`` runs it; ``judging=False``: a scripted teacher that judges no move
-    (the scheduler's own cost)."""
+def build_scheduled(problems: int, seed: int, judging: bool = True) -> BuiltSession:
+    """The scheduled session, ready to run; ``judging=False``: a scripted teacher that judges
+    no move (the scheduler's own cost)."""
     teacher = PERSON if judging else TeacherConfig(kind=TeacherKind.SCRIPTED, moves=(0,))
     teaching = TeachingConfig(timing=Timing.ANYTIME, budget=10**9, teacher=teacher)
     condition = Condition(name="bench", teaching=teaching,
                           clock=ClockConfig(available_s=1e12))
-    built = build_session(condition, 0, run_seed=seed, problems=problems)
+    return build_session(condition, 0, run_seed=seed, problems=problems)
+
+
+def scheduled(problems: int, seed: int, judging: bool = True) -> tuple[int, float, int, float]:
+    """(steps, seconds, interventions, seconds on the clock alone) of a whole session, as
+    ``BuiltSession.run`` runs it (see :func:`build_scheduled`)."""
+    built = build_scheduled(problems, seed, judging)
     begin = time.perf_counter()
     built.run_clock()  # (BuiltSession.run, in its two halves)
     clock_end = time.perf_counter()
