@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -966,29 +967,72 @@ _LOAD_KINDS = ("teacher_state", "ready", "answer", "intervention", "taught", "in
                "request", "miss")
 
 
-def _column(table: pa.Table, name: str, fill) -> np.ndarray:
-    """A column as a NumPy array, its nulls ``fill`` (all of it for a column of nulls alone,
-    which a DataFrame's column of None becomes)."""
-    column = table.column(name)
-    if pa.types.is_null(column.type):
-        return np.full(len(column), fill)
-    return pc.fill_null(column, fill).to_numpy(zero_copy_only=False)
+@dataclass(frozen=True)
+class _Timeline:
+    """The columns of an event table that the load is computed from, as arrays in the order
+    of ``seq``: the kinds and states as codes (the index in :data:`_LOAD_KINDS` and
+    :data:`_STATE_NAMES`; -1: null or none of them)."""
 
+    kinds: np.ndarray
+    times: np.ndarray
+    states: np.ndarray
+    on: np.ndarray
+    """As recorded (a frame's as objects): only the ready events' are read and made booleans,
+    so that a missing value (NA) of another row does no harm."""
+    latencies: np.ndarray
+    problems: np.ndarray
+    state_values: Callable[[np.ndarray], list]
+    """The recorded states of the rows a mask selects (to name unknown ones)."""
 
-def _codes(table: pa.Table, name: str, values: tuple[str, ...]) -> np.ndarray:
-    """A string column as the index of each value in ``values`` (-1: null or none of them)."""
-    column = table.column(name)
-    if pa.types.is_null(column.type):
-        return np.full(len(column), -1)
-    found = pc.index_in(column, value_set=pa.array(values, column.type))
-    return pc.fill_null(found, -1).to_numpy(zero_copy_only=False)
+    @classmethod
+    def of_frame(cls, events: pd.DataFrame) -> _Timeline:
+        """From a DataFrame, whatever the dtypes it was read or built with."""
+        events = events[list(LOAD_EVENT_COLUMNS)].sort_values("seq")
+
+        def codes(name: str, values: tuple[str, ...]) -> np.ndarray:
+            return pd.Index(values).get_indexer(events[name].to_numpy(dtype=object))
+
+        state_values = events["state"].to_numpy(dtype=object)
+        return cls(kinds=codes("kind", _LOAD_KINDS),
+                   times=events["sim_time"].to_numpy(dtype=np.float64, na_value=np.nan),
+                   states=codes("state", _STATE_NAMES),
+                   on=events["on"].to_numpy(dtype=object),
+                   latencies=events["latency_s"].to_numpy(dtype=np.float64, na_value=np.nan),
+                   problems=events["problem"].to_numpy(dtype=object),
+                   state_values=lambda mask: list(state_values[mask]))
+
+    @classmethod
+    def of_table(cls, events: pa.Table) -> _Timeline:
+        """From an Arrow table, as a session's closing has it: the strings made codes in
+        compiled code (pandas' object and string columns, compared per kind and per state,
+        cost several times that on long sessions)."""
+        order = np.argsort(events.column("seq").to_numpy(zero_copy_only=False), kind="stable")
+
+        def array(name: str, kind: pa.DataType, fill) -> np.ndarray:
+            # (cast: a table in other types - large strings, dictionaries, integer times -
+            # reads as one in the event schema's; a cast to the same type costs nothing)
+            column = pc.fill_null(events.column(name).cast(kind), fill)
+            return column.to_numpy(zero_copy_only=False)[order]
+
+        def codes(name: str, values: tuple[str, ...]) -> np.ndarray:
+            found = pc.index_in(events.column(name).cast(pa.string()),
+                                value_set=pa.array(values, pa.string()))
+            return pc.fill_null(found, -1).to_numpy(zero_copy_only=False)[order]
+
+        return cls(kinds=codes("kind", _LOAD_KINDS),
+                   times=array("sim_time", pa.float64(), np.nan),
+                   states=codes("state", _STATE_NAMES), on=array("on", pa.bool_(), False),
+                   latencies=array("latency_s", pa.float64(), np.nan),
+                   problems=events.column("problem").to_numpy(zero_copy_only=False)[order],
+                   state_values=lambda mask: list(events.column("state").to_numpy(
+                       zero_copy_only=False)[order][mask]))
 
 
 def load_metrics(events: pd.DataFrame | pa.Table, *, available_s: float,
                  session_end: float | None = None,
                  weights: LoadConfig | None = None) -> LoadMetrics:
-    """The load metrics of one session, computed from its event table alone (a DataFrame or
-    an Arrow table with the columns :data:`LOAD_EVENT_COLUMNS`, in any order of rows).
+    """The load metrics of one session, computed from its event table alone: a DataFrame or an
+    Arrow table with the columns :data:`LOAD_EVENT_COLUMNS`, rows in any order.
 
     The window is the teacher's availability, cut at the session's end (``session_end``, by
     default the time of the log's ``session_end`` event, or its last event for a log cut
@@ -996,41 +1040,37 @@ def load_metrics(events: pd.DataFrame | pa.Table, *, available_s: float,
     length.
     """
     weights = weights or LoadConfig()
-    if isinstance(events, pd.DataFrame):
+    if isinstance(events, pa.Table):
+        if session_end is None:
+            session_end = log_end(events.select(["kind", "sim_time"]).to_pandas())
+        timeline = _Timeline.of_table(events)
+    else:
         if session_end is None:
             session_end = log_end(events)
-        events = pa.Table.from_pandas(events[list(LOAD_EVENT_COLUMNS)], preserve_index=False)
-    elif session_end is None:
-        session_end = log_end(events.select(["kind", "sim_time"]).to_pandas())
+        timeline = _Timeline.of_frame(events)
     window = min(available_s, session_end)
-    # In Arrow and NumPy, the strings made codes in compiled code: pandas' object and string
-    # columns (compared per kind and per state) cost several times that on long sessions.
-    order = np.argsort(events.column("seq").to_numpy(zero_copy_only=False), kind="stable")
-    kinds = _codes(events, "kind", _LOAD_KINDS)[order]
 
     def of_kind(*names: str) -> np.ndarray:
-        return np.isin(kinds, [_LOAD_KINDS.index(name) for name in names])
+        return np.isin(timeline.kinds, [_LOAD_KINDS.index(name) for name in names])
 
-    times = _column(events, "sim_time", np.nan).astype(np.float64)[order]
     is_state = of_kind("teacher_state")
-    starts, stops, kept = _stretches(times[is_state], window)
-    spent_in = _codes(events, "state", _STATE_NAMES)[order][is_state][kept]
+    starts, stops, kept = _stretches(timeline.times[is_state], window)
+    spent_in = timeline.states[is_state][kept]
     if (spent_in < 0).any():
-        states = events.column("state").to_numpy(zero_copy_only=False)[order][is_state][kept]
-        unknown = set(states[spent_in < 0])
-        raise ValueError(f"teacher_state event(s) with unknown state {sorted(map(str, unknown))}"
+        where = np.flatnonzero(is_state)[kept][spent_in < 0]
+        unknown = set(map(str, timeline.state_values(where)))
+        raise ValueError(f"teacher_state event(s) with unknown state {sorted(unknown)}"
                          f"; known: {', '.join(sorted(_STATE_NAMES))}")
     lasted = stops - starts
     spent = {name: _in_order_sum(lasted[spent_in == code])
              for code, name in enumerate(_STATE_NAMES)}
     is_ready = of_kind("ready")
-    ready_starts, ready_stops, ready_kept = _stretches(times[is_ready], window)
-    on = _column(events, "on", False).astype(bool)[order][is_ready][ready_kept]
+    ready_starts, ready_stops, ready_kept = _stretches(timeline.times[is_ready], window)
+    on = timeline.on[is_ready][ready_kept].astype(bool)
     alert = ((spent_in == _STATE_NAMES.index("watching"))
              | (spent_in == _STATE_NAMES.index("responding")))
     vigilance = _overlap(starts[alert], stops[alert], ready_starts[on], ready_stops[on])
-    latencies = _column(events, "latency_s", np.nan).astype(np.float64)[order][
-        of_kind("answer", "intervention")]
+    latencies = timeline.latencies[of_kind("answer", "intervention")]
     latencies = latencies[~np.isnan(latencies)]
     is_taught = of_kind("taught")
     teaching_s = spent["teaching"]
@@ -1039,8 +1079,7 @@ def load_metrics(events: pd.DataFrame | pa.Table, *, available_s: float,
     return LoadMetrics(
         window_s=window,
         teach_count=int(is_taught.sum()),
-        teaching_trials=int(pc.count_distinct(events.column("problem").take(
-            order[is_taught])).as_py()),
+        teaching_trials=int(pd.Series(timeline.problems[is_taught]).nunique()),
         teaching_s=teaching_s,
         input_events=int(of_kind("input").sum()),
         waiting_s=spent["waiting"],

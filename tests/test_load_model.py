@@ -331,14 +331,37 @@ def test_the_load_of_a_long_random_timeline_is_that_of_a_plain_loop():
 
 
 def test_a_sessions_load_is_that_of_its_event_table_read_as_a_data_frame():
-    # The closing computes the load from the Arrow table in memory; calibration and tests
-    # pass DataFrames read back: both ways give the same metrics.
+    # The closing computes the load from the Arrow table in memory; tables read back come as
+    # DataFrames: both ways give the same metrics.
     cond = condition("woods2", HumanFactors(watch_mean_s=20.0, away_mean_s=10.0),
                      timing=Timing.ANYTIME, budget=30)
     result = run_session(cond, 0, run_seed=3, problems=60)
     again = load_metrics(result.events.to_pandas(), available_s=cond.clock.available_s)
     assert again == metrics(result)
     assert again.interventions > 0 and again.vigilance_s > 0
+
+
+def test_a_frame_in_other_dtypes_gives_the_same_load():
+    # Frames built by hand or read back differently: integer times, categorical kinds and
+    # states, on as 0/1, NaN where there is no value, and an NA in the on of a row that is
+    # not a ready event (only the ready events' on is read).
+    frame = pd.DataFrame({
+        "seq": [0, 1, 2, 3, 4, 5],
+        "kind": ["teacher_state", "ready", "teacher_state", "intervention", "taught",
+                 "session_end"],
+        "sim_time": [0.0, 0.0, 2.0, 3.0, 3.0, 8.0],
+        "state": ["watching", None, "teaching", None, None, None],
+        "on": [None, True, None, None, None, None],
+        "latency_s": [np.nan, np.nan, np.nan, 0.5, np.nan, np.nan], "problem": [0, 0, 0, 0, 0, 0]})
+    reference = load_metrics(frame, available_s=10.0)
+    assert (reference.watching_s, reference.teaching_s, reference.vigilance_s) == (2.0, 6.0, 2.0)
+    other = frame.astype({"kind": "category", "state": "category"}).assign(
+        sim_time=[0, 0, 2, 3, 3, 8], on=[0, 1, 0, 0, 0, 0])
+    other["on"] = other["on"].astype(object)
+    other.loc[0, "on"] = pd.NA
+    assert load_metrics(other, available_s=10.0) == reference
+    assert load_metrics(pa.Table.from_pandas(other[::-1], preserve_index=False),
+                        available_s=10.0) == reference
 
 
 def test_a_log_with_an_unknown_teacher_state_is_refused_by_name():

@@ -232,8 +232,8 @@ class Recorder:
         self._due = False
         self._seq = 0
         #: events one by one (step API steps included), _EVENT_SLOTS values each, one after
-        #: the other: its stamps, its state (teacher_state events; else None) and its other
-        #: fields (a dict; else _NO_FIELDS). One flat list rather than a tuple per event: a
+        #: the other: its stamps, its state (state_event's; else None: emit() keeps a state
+        #: among the fields) and its other fields (a dict; else _NO_FIELDS). One flat list rather than a tuple per event: a
         #: tuple that stays alive is an object the garbage collector counts and visits, and
         #: a session's tens of thousands of them set off its collections (full ones among
         #: them); the flat list is one object, and its columns are slices of it.
@@ -274,10 +274,9 @@ class Recorder:
         dict to check and fill in. A kind that both details keep and that asks for no
         flush.
         """
-        seq = self._seq
-        self._seq = seq + 1
-        self._events.extend((seq, self.now(), time.time() if self.live else math.nan,
+        self._events.extend((self._seq, self.now(), time.time() if self.live else math.nan,
                              self.step, self.problem, "teacher_state", state, _NO_FIELDS))
+        self._seq += 1
 
     def trace(self, trace, *, start_s: float, step_s: float) -> None:
         """Record the steps of a compiled problem (:class:`study.ics.xcs.ProblemTrace`) at once
@@ -299,13 +298,12 @@ class Recorder:
         """Record one step taken through the step API (``full`` detail only)."""
         if not self.full:
             return
-        seq = self._seq
-        self._seq = seq + 1
-        self._events.extend((seq, self.now(), time.time() if self.live else math.nan,
+        self._events.extend((self._seq, self.now(), time.time() if self.live else math.nan,
                              self.step, self.problem, "step", None,
                              {"cell": cell, "observation": observation, "action": action,
                               "who": who, "reward": reward, "moved_to": moved_to,
                               "prediction": prediction.tolist(), "covered": covered}))
+        self._seq += 1
 
     # --- flushing -------------------------------------------------------------------------
 
