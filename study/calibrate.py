@@ -753,7 +753,7 @@ class _ReactionModel:
         the interval is only indicative)."""
         bounds = self._bounds()
         steps = np.array([1e-4 * max(1.0, abs(x)) for x in theta])
-        for i, (low, high) in enumerate(bounds):
+        for i, (_, high) in enumerate(bounds):  # (forward steps: only the upper bound turns them)
             if theta[i] + 2 * steps[i] > high:
                 steps[i] = -steps[i]
         f0 = self._objective(theta)

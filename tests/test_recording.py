@@ -226,7 +226,8 @@ def test_the_recorder_checks_fields_and_keeps_interactions_only_by_default():
 
 
 def test_a_teacher_state_is_the_same_row_from_state_event_or_emit():
-    # state_event() keeps the state in a slot of its own, emit() among the fields: one batch of both, with other kinds between, has each field in its own row.
+    # state_event() keeps the state in a slot of its own, emit() among the fields: one batch
+    # of both, with other kinds between, has each field in its own row.
     sink = TableSink()
     clock = iter([0, 1.0, 2.5, 4.0])  # (a clock that starts at an integer)
     recorder = Recorder("s", [sink], now=lambda: next(clock))

@@ -233,10 +233,11 @@ class Recorder:
         self._seq = 0
         #: events one by one (step API steps included), _EVENT_SLOTS values each, one after
         #: the other: its stamps, its state (state_event's; else None: emit() keeps a state
-        #: among the fields) and its other fields (a dict; else _NO_FIELDS). One flat list rather than a tuple per event: a
-        #: tuple that stays alive is an object the garbage collector counts and visits, and
-        #: a session's tens of thousands of them set off its collections (full ones among
-        #: them); the flat list is one object, and its columns are slices of it.
+        #: among the fields) and its other fields (a dict; else _NO_FIELDS). One flat list
+        #: rather than a tuple per event: a tuple that stays alive is an object the garbage
+        #: collector counts and visits, and a session's tens of thousands of them set off its
+        #: collections (full ones among them); the flat list is one object, and its columns
+        #: are slices of it.
         self._events: list = []
         self._step_chunks: list[_TraceChunk] = []  # steps of compiled problems, in columns
         self._last_flush = -math.inf
