@@ -38,6 +38,7 @@ import simpy
 from study.errors import ConfigError
 from study.ics import XCS, Mode, Origin
 from study.recording import Recorder
+from study.recording.table import in_order
 from study.teachers import Cue, Situation, Teacher
 from study.teaching import CueKind, TeachingConfig, Timing, Trigger
 from study.world import FOOD_REWARD, Woods
@@ -1006,26 +1007,26 @@ class _Timeline:
         """From an Arrow table, as a session's closing has it: the strings made codes in
         compiled code (pandas' object and string columns, compared per kind and per state,
         cost several times that on long sessions)."""
-        order = np.argsort(events.column("seq").to_numpy(zero_copy_only=False), kind="stable")
+        events = in_order(events)
 
         def array(name: str, kind: pa.DataType, fill) -> np.ndarray:
             # (cast: a table in other types - large strings, dictionaries, integer times -
             # reads as one in the event schema's; a cast to the same type costs nothing)
             column = pc.fill_null(events.column(name).cast(kind), fill)
-            return column.to_numpy(zero_copy_only=False)[order]
+            return column.to_numpy(zero_copy_only=False)
 
         def codes(name: str, values: tuple[str, ...]) -> np.ndarray:
             found = pc.index_in(events.column(name).cast(pa.string()),
                                 value_set=pa.array(values, pa.string()))
-            return pc.fill_null(found, -1).to_numpy(zero_copy_only=False)[order]
+            return pc.fill_null(found, -1).to_numpy(zero_copy_only=False)
 
         return cls(kinds=codes("kind", _LOAD_KINDS),
                    times=array("sim_time", pa.float64(), np.nan),
                    states=codes("state", _STATE_NAMES), on=array("on", pa.bool_(), False),
                    latencies=array("latency_s", pa.float64(), np.nan),
-                   problems=events.column("problem").to_numpy(zero_copy_only=False)[order],
+                   problems=events.column("problem").to_numpy(zero_copy_only=False),
                    state_values=lambda mask: list(events.column("state").to_numpy(
-                       zero_copy_only=False)[order][mask]))
+                       zero_copy_only=False)[mask]))
 
 
 def load_metrics(events: pd.DataFrame | pa.Table, *, available_s: float,

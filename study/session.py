@@ -132,7 +132,8 @@ class BuiltSession:
         env = self.scheduler.env
         self.recorder.flush(force=True)
         events = self.sink.table()
-        # (only the columns the load is computed from: the steps' columns are most of the table)
+        # (only the columns the load is computed from, and not the step rows, most of a full
+        # session's table, which it does not read)
         interactions = events.select(list(LOAD_EVENT_COLUMNS)).filter(
             pc.not_equal(events.column("kind"), "step"))
         load = load_metrics(interactions,
