@@ -1,6 +1,8 @@
-"""Shared fixtures: the Woods2 map and small hand-built learners."""
+"""Shared fixtures: the Woods2 map, small hand-built learners, Ctrl-C as a terminal sends it."""
 
 from __future__ import annotations
+
+import signal
 
 import numpy as np
 import pytest
@@ -17,6 +19,17 @@ def woods2():
 @pytest.fixture
 def woods2_world(woods2):
     return Woods(woods2, max_steps=50, rng=np.random.default_rng(0))
+
+
+@pytest.fixture
+def ctrl_c_handler():
+    """SIGINT handled by Python's own handler (a KeyboardInterrupt), as in a command typed at a
+    terminal, for the tests that send it to their own process. A test run started in the
+    background of a script inherits SIGINT ignored, which Python leaves ignored: those tests
+    would fail, or wait for ever at a screen that only a person or the interrupt ends."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
 
 
 def quiet_learner(**overrides) -> XCS:
