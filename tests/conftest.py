@@ -1,4 +1,4 @@
-"""Shared fixtures: the Woods2 map, small hand-built learners, Ctrl-C as a terminal sends it."""
+"""Shared fixtures: the Woods2 map and small hand-built learners; Ctrl-C as at a terminal."""
 
 from __future__ import annotations
 
@@ -11,6 +11,16 @@ from study.ics import XCS, XCSConfig
 from study.world import Woods, load_map
 
 
+def pytest_configure(config):
+    """Ctrl-C (SIGINT) as in a command typed at a terminal: Python's own handler. A test run
+    started in the background of a script inherits SIGINT ignored, which Python leaves ignored,
+    and so would every command a test starts (a disposition survives exec): the tests that send
+    it to their own process or to such a command would fail, or wait for ever at a screen that
+    only a person or the interrupt ends."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 @pytest.fixture(scope="session")
 def woods2():
     return load_map("woods2")
@@ -19,17 +29,6 @@ def woods2():
 @pytest.fixture
 def woods2_world(woods2):
     return Woods(woods2, max_steps=50, rng=np.random.default_rng(0))
-
-
-@pytest.fixture
-def ctrl_c_handler():
-    """SIGINT handled by Python's own handler (a KeyboardInterrupt), as in a command typed at a
-    terminal, for the tests that send it to their own process. A test run started in the
-    background of a script inherits SIGINT ignored, which Python leaves ignored: those tests
-    would fail, or wait for ever at a screen that only a person or the interrupt ends."""
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    yield
-    signal.signal(signal.SIGINT, previous)
 
 
 def quiet_learner(**overrides) -> XCS:

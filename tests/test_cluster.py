@@ -174,15 +174,9 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_result(cluster, refer
     command = [sys.executable, "-m", "study", "run", str(protocol_file), "--run-dir",
                str(folder), "--no-analyze", "--quiet"]
     env = {**os.environ, "DASK_SCHEDULER_ADDRESS": cluster}
-    # A test run started in the background of a script inherits SIGINT ignored, and so would
-    # the command (Python leaves an ignored SIGINT ignored). Caught here, it is reset to the
-    # default in the command at exec, as for a command typed at a terminal.
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        first = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
-                                 stderr=subprocess.PIPE, text=True)
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    # (SIGINT as at a terminal, also in a test run started in the background: tests/conftest.py)
+    first = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         if len(list((folder / "sessions").glob("*__0??.parquet"))) >= 2:

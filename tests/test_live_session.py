@@ -624,7 +624,6 @@ def autonomous_ends(journal: Path) -> int:
                for k, d in zip(kinds, details))
 
 
-@pytest.mark.usefixtures("ctrl_c_handler")
 def test_ctrl_c_in_a_session_keeps_what_it_recorded(tmp_path):
     """Ctrl-C at the experimenter's terminal mid-session: the run stops, and the session's
     tables and record are written as for a quit, status 'interrupted' (before, its events still
@@ -708,7 +707,6 @@ def test_sigterm_ends_a_live_run_as_an_interrupt_not_a_quit(tmp_path):
     assert (events_of(folder)["kind"] == "step").sum() >= 3
 
 
-@pytest.mark.usefixtures("ctrl_c_handler")
 def test_ctrl_c_in_the_questionnaire_keeps_a_finished_session_complete(tmp_path):
     """The robot had run all its problems: the session is complete (no TLX), not one to run
     again, as a quit in the questionnaire keeps it."""
@@ -767,7 +765,6 @@ def test_an_interrupt_raised_while_the_session_is_written_leaves_a_killed_sessio
     assert (journal["kind"] == "problem_end").sum() == 3
 
 
-@pytest.mark.usefixtures("ctrl_c_handler")
 def test_a_ctrl_c_while_the_session_is_written_waits_until_it_is(tmp_path, monkeypatch):
     """Ctrl-C (a real SIGINT) as the session's files are written is held off until they are:
     cut in between, the folder was neither a written session nor a killed one."""
