@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -89,9 +90,21 @@ def to_table(frame: pd.DataFrame, schema: pa.Schema = PROBLEM_SCHEMA) -> pa.Tabl
 
 def write_atomic(table: pa.Table, path: Path) -> None:
     """Write a Parquet file so that it is either complete or absent (temp file, then rename)."""
+    _replace_atomically(path, lambda temporary: pq.write_table(table, temporary,
+                                                               compression="zstd"))
+
+
+def write_bytes_atomic(path: Path, content: bytes) -> None:
+    """Write a file's bytes so that it is either complete or absent, as :func:`write_atomic`."""
+    _replace_atomically(path, lambda temporary: temporary.write_bytes(content))
+
+
+def _replace_atomically(path: Path, write: Callable[[Path], object]) -> None:
+    # The hidden temporary is what a run folder's clean-up removes after a kill; the folder is
+    # made here, as the first file to land may be one that no session has written beside.
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    pq.write_table(table, temporary, compression="zstd")
+    write(temporary)
     os.replace(temporary, path)
 
 

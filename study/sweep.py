@@ -60,6 +60,7 @@ from study.results import (
     summarize,
     to_table,
     write_atomic,
+    write_bytes_atomic,
 )
 from study.session import RecordingPlan, run_session, session_name
 from study.world import builtin_maps, grid_tables, load_map
@@ -327,8 +328,7 @@ def _keep_map_copies(folder: Path, current: dict[str, str], started_with: dict[s
         copy = _map_copy(folder, digest)
         if started_with.get(spec, digest) != digest or copy.is_file():
             continue  # (a map changed since the run started is not what it ran on)
-        copy.parent.mkdir(exist_ok=True)
-        _write_bytes_atomic(copy, Path(spec).read_bytes())
+        write_bytes_atomic(copy, Path(spec).read_bytes())
 
 
 def stored_protocol(folder: Path) -> Protocol:
@@ -685,18 +685,10 @@ def _check_batch(protocol: Protocol) -> dict[str, tuple]:
     return replayed
 
 
-def _write_bytes_atomic(target: Path, content: bytes) -> None:
-    """Write a file so that it is either complete or absent (as results.write_atomic writes a
-    table; the hidden temporary is what _clean_temporaries removes after a kill)."""
-    temporary = target.with_name(f".{target.name}.tmp-{os.getpid()}")
-    temporary.write_bytes(content)
-    os.replace(temporary, target)
-
-
 def _write_session(folder: Path, protocol: Protocol, job: Job, tables: dict) -> None:
     """Land one finished session in the run folder; the problems file last."""
     for name, content in tables.get("files", {}).items():
-        _write_bytes_atomic(folder / "sessions" / name, content)
+        write_bytes_atomic(folder / "sessions" / name, content)
     for table in TABLES:
         write_atomic(tables[table], session_path(folder, protocol, job, table))
     journal = session_path(folder, protocol, job, "events").with_suffix(".arrows")

@@ -500,3 +500,22 @@ def test_a_glance_at_the_lock_does_not_refuse_a_run_and_no_lock_is_no_failure(
     assert f"study: {other / sweep.LOCK_FILE}: cannot lock it here (No locks available); " \
            "running without the lock" in err, err
     assert sweep_status(other).status == "complete" and sweep_status(other).in_progress is None
+
+
+def test_a_shipped_recording_lands_in_a_folder_no_session_has_written_to(tmp_path):
+    """A worker that ships its session's files (a Dask worker) writes nothing into the run
+    folder: the first session to land may be the recorded one, with no sessions/ folder yet
+    (it failed so, now and then, depending on which worker finished first)."""
+    from study.sweep import Job, _write_session, recording_plan, run_job
+
+    protocol = small_protocol(problems=20)
+    job = Job(0, 0)  # (experiment 0 is recorded in full)
+    plan = recording_plan(protocol, job, tmp_path / "worker")
+    tables = run_job(protocol, job, plan, ship_files=True)
+    assert not (tmp_path / "worker").exists()  # nothing written where the run folder would be
+    folder = tmp_path / "run"
+    folder.mkdir()
+    _write_session(folder, protocol, job, tables)
+    [rrd] = tables["files"]
+    assert (folder / "sessions" / rrd).read_bytes() == tables["files"][rrd]
+    assert (folder / "sessions" / "a__000.parquet").is_file()
