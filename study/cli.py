@@ -143,6 +143,9 @@ def _parser() -> argparse.ArgumentParser:
                            help="the teacher configuration to write")
     calibrate.add_argument("--name", type=_teacher_name, default="calibrated",
                            help="the teacher's name (letters, digits, '_', '-')")
+    calibrate.add_argument("--force", action="store_true",
+                           help="write over an existing --out file (never over a recorded "
+                                "one)")
 
     maps = commands.add_parser("map", help="inspect maps")
     map_commands = maps.add_subparsers(dest="map_command", required=True, metavar="SUBCOMMAND")
@@ -423,13 +426,25 @@ def live_ended_early(protocol: str, participant: str, from_part: int, parts: int
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from study.calibrate import calibrate
+    from study.recording.files import holds_a_record
+    from study.results import replace_atomically
 
-    if args.out.is_dir() or not args.out.parent.is_dir():  # (said before the fit, not after)
-        raise StudyError(f"--out {args.out}: expected a file in an existing folder, found "
-                         f"{'a folder' if args.out.is_dir() else f'no folder {args.out.parent}'}")
+    out = args.out
+    # (all said before the fit, not after)
+    if out.is_dir() or not out.parent.is_dir():
+        raise StudyError(f"--out {out}: expected a file in an existing folder, found "
+                         f"{'a folder' if out.is_dir() else f'no folder {out.parent}'}")
+    if holds_a_record(out):
+        raise StudyError(f"--out {out}: that file holds what was recorded; expected a new "
+                         f"file (nothing was written)")
+    if out.exists() and not args.force:
+        # (an earlier fit there, another participant's, say: kept unless asked)
+        raise StudyError(f"--out {out}: expected a new file, found one there already (nothing "
+                         f"was written; --force writes over it)")
     result = calibrate(args.sessions)
     print(result.report())
-    args.out.write_text(result.toml(args.name))
+    text = result.toml(args.name)
+    replace_atomically(out.resolve(), lambda temporary: temporary.write_text(text))
     print(f"\nteacher configuration: {args.out} (use it as [teachers.{args.name}] file = "
           f"\"{args.out}\")")
     return 0

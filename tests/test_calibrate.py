@@ -360,6 +360,36 @@ def test_calibrate_refuses_a_name_or_out_it_cannot_write(tmp_path, capsys, extra
     assert fragment in capsys.readouterr().err
 
 
+def test_calibrate_keeps_an_earlier_file_and_never_writes_over_a_record(generated, tmp_path,
+                                                                        capsys):
+    earlier = tmp_path / "p01.toml"  # another participant's fit, say
+    earlier.write_text("# P01\n")
+    assert main(["calibrate", str(generated), "--out", str(earlier)]) == 2
+    assert (f"--out {earlier}: expected a new file, found one there already (nothing was "
+            f"written; --force writes over it)") in capsys.readouterr().err
+    assert earlier.read_text() == "# P01\n"
+    # A run folder's files and its recordings: refused, --force or not (one name of such a
+    # file being as good as another: a link to it too).
+    recorded = _sessions(generated)[0]
+    link = tmp_path / "link.toml"
+    link.symlink_to(recorded)
+    before = recorded.read_bytes()
+    for out in (generated / "protocol.toml", recorded, link):
+        assert main(["calibrate", str(generated), "--out", str(out), "--force"]) == 2
+        assert (f"--out {out}: that file holds what was recorded; expected a new file (nothing "
+                f"was written)") in capsys.readouterr().err
+    assert recorded.read_bytes() == before
+    # Written over when asked, as a new file renamed into place: a hard link to the earlier
+    # file keeps what it held.
+    kept = tmp_path / "kept.toml"
+    kept.hardlink_to(earlier)
+    assert main(["calibrate", str(generated), "--out", str(earlier), "--force"]) == 0
+    assert "[teachers.calibrated]" in earlier.read_text()
+    assert kept.read_text() == "# P01\n"
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["kept.toml", "link.toml",
+                                                                "p01.toml"]
+
+
 def test_calibration_refuses_too_little_data(tmp_path, capsys):
     condition = Condition(name="few", clock=ClockConfig(available_s=20.0), teaching=TeachingConfig(
         timing=Timing.PASSIVE, budget=3, trigger=Trigger.ALWAYS,
@@ -371,7 +401,7 @@ def test_calibration_refuses_too_little_data(tmp_path, capsys):
                                          r"session\(s\) \(3 more in answers to requests, left "
                                          r"out: fewer than 20 requests .*\), at least 20 needed"):
         calibrate([folder / "sessions" / "few__000.events.parquet"])
-    assert main(["calibrate", str(folder)]) == 2
+    assert main(["calibrate", str(folder), "--out", str(tmp_path / "t.toml")]) == 2
     assert "too little data" in capsys.readouterr().err
 
 

@@ -457,6 +457,19 @@ def test_export_never_overwrites_the_recording_and_names_a_bad_out(recorded, tmp
                 capsys.readouterr().err
     assert main(["export", str(folder), "--out", str(mine), "--force"]) == 0
     assert mine.read_text().startswith("session,")
+    # --force over another name of a recorded table (a hard link, which no name check can
+    # tell apart): the export is a new file renamed into place, and the recording stays whole
+    other_name = tmp_path / "linked.parquet"
+    other_name.hardlink_to(table)
+    assert main(["export", str(folder), "--out", str(other_name), "--force"]) == 0
+    assert table.read_bytes() == before
+    assert pd.read_parquet(other_name).equals(exported)
+    # ... and through a symbolic link to a file of one's own, that file is what is replaced
+    pointer = tmp_path / "pointer.csv"
+    pointer.symlink_to(mine)
+    mine.write_text("precious,data\n")
+    assert main(["export", str(folder), "--out", str(pointer), "--force"]) == 0
+    assert pointer.is_symlink() and mine.read_text().startswith("session,")
     # an export made before exports were marked is taken for one at its default name only
     default = folder / "anytime__000.export.parquet"
     pa.parquet.write_table(pa.parquet.read_table(default).replace_schema_metadata({}), default)

@@ -26,6 +26,7 @@ import pyarrow.compute as pc
 
 from study.display import missing_display
 from study.errors import RunFolderError
+from study.results import replace_atomically
 from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, read_events
 
 RRD_MAGIC = b"RRF2"
@@ -343,25 +344,41 @@ _RUN_FILES = ("protocol.toml", "run.json", "problems.parquet", "events.parquet",
               "summary.md", "summary.csv")
 
 
-def _overwrites_a_record(files: SessionFiles, target: Path) -> bool:
-    """Whether writing ``target`` would replace something recorded: any session's event table,
-    a file of this session (``NAME.*``), a run folder's own files or its sessions' files - of
-    any run folder, not only this session's; export's own default outputs excepted."""
+#: Endings of the files a recording is made of, wherever they are.
+_RECORD_SUFFIXES = (TABLE_SUFFIX, JOURNAL_SUFFIX, ".rrd")
+
+
+def holds_a_record(target: Path) -> bool:
+    """Whether ``target`` is a file that holds something recorded: an event table, journal or
+    Rerun recording anywhere; a run folder's or a live session's own files; the tables and
+    recordings in a run folder's ``sessions/``. What a link points at is what is checked.
+    Export's own default outputs are not records (an export may replace an earlier one)."""
     if not target.is_file():
         return False
-    # (what a link points at is what would be written over: every check is on that)
+    target = target.resolve()
+    name = target.name
+    if name.endswith(tuple(_EXPORT_SUFFIXES.values())):
+        return False
+    if name.endswith(_RECORD_SUFFIXES):
+        return True
+    if target.parent.name == "sessions" and _is_run_folder(target.parent.parent):
+        return name.endswith((".parquet", ".rrd", ".arrows"))
+    # (a live session's folder has a protocol.toml too, and its session.json)
+    return _is_run_folder(target.parent) and name in (*_RUN_FILES, "session.json")
+
+
+def _overwrites_a_record(files: SessionFiles, target: Path) -> bool:
+    """Whether writing ``target`` would replace something recorded (:func:`holds_a_record`)
+    or a file of this session (``NAME.*``), export's own default outputs excepted."""
+    if holds_a_record(target):
+        return True
+    if not target.is_file():
+        return False
     target = target.resolve()
     if target.name.endswith(tuple(_EXPORT_SUFFIXES.values())):
         return False
-    if target.name.endswith(TABLE_SUFFIX):
-        return True
     folder = next(path.parent for path in (files.events, files.rrd) if path is not None)
-    folder = folder.resolve()
-    if target.parent == folder and target.name.startswith(f"{files.name}."):
-        return True
-    if target.parent.name == "sessions" and _is_run_folder(target.parent.parent):
-        return target.name.endswith((".parquet", ".rrd", ".arrows"))
-    return _is_run_folder(target.parent) and target.name in _RUN_FILES
+    return target.parent == folder.resolve() and target.name.startswith(f"{files.name}.")
 
 
 def _is_run_folder(folder: Path) -> bool:
@@ -420,10 +437,21 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
 
         table = log.table.replace_schema_metadata({**(log.table.schema.metadata or {}),
                                                    **EXPORT_MARK})
-        pq.write_table(table, target, compression="zstd")
+
+        def write(path: Path) -> None:
+            pq.write_table(table, path, compression="zstd")
     else:
         frame = log.table.to_pandas()
         frame["prediction"] = frame["prediction"].map(
             lambda v: "" if v is None else " ".join(f"{x:.6g}" for x in v))
-        frame.to_csv(target, index=False)
+
+        def write(path: Path) -> None:
+            frame.to_csv(path, index=False)
+    if is_stream(target):
+        write(target)
+    else:
+        # A new file renamed into place rather than a file written over: a name that is a
+        # hard link to a recorded file leaves the recording as it was (and a cut-short export
+        # leaves no half file). A symbolic link's own target is what is replaced.
+        replace_atomically(target.resolve(), write)
     return target
