@@ -7,7 +7,6 @@ finished sessions under ``sessions/`` are read instead and the run is marked inc
 
 from __future__ import annotations
 
-import json
 import warnings
 from dataclasses import dataclass
 from functools import cached_property
@@ -22,7 +21,7 @@ from study.protocol import Protocol
 from study.recording.files import live_session_status
 from study.recording.table import JOURNAL_SUFFIX, read_events
 from study.results import PROBLEM_SCHEMA, t_quantile_975
-from study.sweep import stored_protocol
+from study.sweep import read_record, stored_protocol
 
 #: Moving-average window of the literature's learning curves (exploit problems).
 WINDOW = 50
@@ -59,10 +58,12 @@ def load_run(folder: Path) -> Run:
                              f"(is this a run folder made by 'study run'?)")
     try:
         protocol = stored_protocol(folder)  # (its map files as the run had them)
+    except RunFolderError:  # (its run.json, which names itself)
+        raise
     except StudyError as exc:
         raise RunFolderError(f"{folder}: its protocol.toml does not load: {exc}") from None
     record_file = folder / "run.json"
-    record = json.loads(record_file.read_text()) if record_file.is_file() else {}
+    record = read_record(folder)
     table_file = folder / "problems.parquet"
     if table_file.is_file():
         problems = _read(table_file)

@@ -489,9 +489,11 @@ def clock_speed(events_path: Path, events: pd.DataFrame) -> float:
     record = events_path.parent / "session.json"
     if record.is_file():
         try:
-            speed = json.loads(record.read_text()).get("speed")
-        except (OSError, json.JSONDecodeError):
-            speed = None
+            said = json.loads(record.read_text())
+        except (OSError, ValueError):
+            said = None
+        # (a damaged or hand-made file that says no speed: the clocks tell, as without one)
+        speed = said.get("speed") if isinstance(said, dict) else None
         if isinstance(speed, (int, float)):
             return float(speed)
     stamped = events[events["wall_time"].notna()]

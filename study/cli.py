@@ -370,8 +370,8 @@ def _cmd_live(args: argparse.Namespace) -> int:
     from study.teaching import Timing
 
     protocol = load_protocol(args.protocol)
-    if not args.speed > 0:
-        raise StudyError(f"--speed: expected a number > 0, found {args.speed}")
+    if not 0 < args.speed < math.inf:  # (NaN fails both; an endless speed has no real time)
+        raise StudyError(f"--speed: expected a finite number > 0, found {args.speed}")
     from study.live.app import participant_order
 
     order = participant_order(protocol, args.participant, args.from_part)

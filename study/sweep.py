@@ -25,6 +25,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import datetime as dt
+import errno
 import hashlib
 import json
 import os
@@ -175,10 +176,18 @@ def is_done(folder: Path, protocol: Protocol, job: Job) -> bool:
 
 def readable(folder: Path, name: str) -> bool:
     """Whether a finished session's tables can be read (their Parquet footers): a resume runs
-    again a session whose file was cut or damaged since."""
+    again a session whose file was cut or damaged since.
+
+    A table this process may not read is no damage (a resume would replace what may be
+    whole): that is raised, as the PermissionError of the file.
+    """
     for table in TABLES:
+        path = session_file(folder, name, table)
         try:
-            pq.read_metadata(session_file(folder, name, table))
+            pq.read_metadata(path)
+        except PermissionError as exc:  # (pyarrow's own words name no file: said plainly)
+            raise PermissionError(exc.errno, os.strerror(exc.errno or errno.EACCES),
+                                  str(path)) from None
         except (OSError, pa.ArrowException):
             return False
     return True
@@ -336,7 +345,7 @@ def stored_protocol(folder: Path) -> Protocol:
     maps as the sessions had them). A run made before copies were kept reads the original
     files, and is refused when one no longer has the cells the run started with."""
     copies = {}
-    for spec, digest in _read_record(folder).get("maps", {}).items():
+    for spec, digest in read_record(folder).get("maps", {}).items():
         copy = _map_copy(folder, digest)
         if copy.is_file():
             copies[spec] = copy
@@ -541,7 +550,7 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
     todo = [job for job in everything if not readable(folder, job_name(protocol, job))]
     damaged = [job for job in todo if is_done(folder, protocol, job)]
     skipped = len(everything) - len(todo)
-    record = _read_record(folder)
+    record = read_record(folder)
     # protocol.toml holds the paths of map files and replayed sessions, not what they hold:
     # that is compared here, before anything more runs into the folder (a finished sweep is
     # left as it is). What the run started with is kept, also through a resume without them,
@@ -739,14 +748,43 @@ def _now() -> str:
     return dt.datetime.now().isoformat(timespec="seconds")
 
 
-def _read_record(folder: Path) -> dict:
+#: What the keys of run.json that are read back hold (a key may be absent).
+_RECORD_KEYS = {"status": (str,), "failures": (list,), "maps": (dict,), "replayed": (dict,),
+                "resumed": (int,), "sessions_done": (int,), "updated": (str, type(None)),
+                "backend": (str, type(None))}
+
+
+def read_record(folder: Path) -> dict:
+    """A run folder's ``run.json`` ({} for a folder without one: its first run stopped before
+    writing it).
+
+    A damaged one is refused, naming the file: a resume would otherwise take it for none and
+    lose what it holds - the failures, and what the maps and replayed sessions were when the
+    run started, which keep a resume from mixing two of them.
+    """
     path = folder / "run.json"
     if not path.is_file():
         return {}
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError:
-        return {}
+        record = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        found = f"a damaged file ({exc})"
+    else:
+        if not isinstance(record, dict):
+            found = f"a JSON {type(record).__name__}"
+        else:
+            wrong = [key for key, kinds in _RECORD_KEYS.items()
+                     if key in record and not isinstance(record[key], kinds)]
+            failures = record.get("failures", [])
+            if not wrong and not (isinstance(failures, list)
+                                  and all(isinstance(f, dict) for f in failures)):
+                wrong = ["failures"]
+            if not wrong:
+                return record
+            found = ", ".join(f"'{key}' = {json.dumps(record[key])[:40]}" for key in wrong)
+    raise RunFolderError(f"{path}: expected the record study run keeps (a JSON object: status, "
+                         f"failures, the maps' digests, ...), found {found}; put back the "
+                         f"file the run wrote, or run into a new folder")
 
 
 def _write_record(folder: Path, record: dict) -> None:
@@ -809,8 +847,10 @@ def sweep_status(folder: Path) -> SweepStatus:
     folder = Path(folder)
     protocol_file = folder / "protocol.toml"
     if not protocol_file.is_file():
+        found = ("no such folder" if not folder.exists() else
+                 "a file" if not folder.is_dir() else "no protocol.toml in it")
         raise RunFolderError(f"{folder}: expected a run folder with protocol.toml, found "
-                             f"{'no such folder' if not folder.exists() else 'none'}")
+                             f"{found}")
     if (folder / "session.json").is_file() and not (folder / "run.json").is_file():
         raise RunFolderError(f"{folder}: expected a run folder of 'study run', found a live "
                              f"session's folder (session.json: its status is there); study "
@@ -827,7 +867,7 @@ def sweep_status(folder: Path) -> SweepStatus:
                  f"a damaged file ({exc})")
         raise RunFolderError(f"{protocol_file}: expected the resolved protocol of a run "
                              f"(name, experiments, conditions), found {found}") from None
-    record = _read_record(folder)
+    record = read_record(folder)
     by_condition: dict[str, tuple[int, int]] = {}
     damaged = []
     for condition in conditions:

@@ -652,6 +652,20 @@ def test_ctrl_c_in_a_session_keeps_what_it_recorded(tmp_path):
     assert "**This run was cut short**" in report
 
 
+@pytest.mark.parametrize("speed", ["0", "-2", "nan", "inf"])
+def test_a_clock_speed_with_no_real_time_is_refused_before_any_session(tmp_path, capsys, speed):
+    # (inf was let through: the real-time clock then failed on a NaN factor, with a traceback,
+    # and left a session folder saying "running" for ever)
+    from study.cli import main
+
+    live = Path(__file__).parent.parent / "protocols" / "live.toml"
+    assert main(["live", str(live), "--participant", "P01", "--out", str(tmp_path),
+                 "--speed", speed]) == 2
+    assert capsys.readouterr().err == (f"study: error: --speed: expected a finite number > 0, "
+                                       f"found {float(speed)}\n")
+    assert list(tmp_path.iterdir()) == []
+
+
 TERMINATED = """
 import os, sys
 os.environ["SDL_VIDEODRIVER"] = "dummy"

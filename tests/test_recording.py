@@ -280,6 +280,17 @@ def test_replay_and_export_name_what_is_wrong(tmp_path, capsys, recorded):
     assert "found nothing there" in capsys.readouterr().err
     assert main(["replay", str(folder), "--session", "nope__000", "--check"]) == 2
     assert "no recorded session 'nope__000'; recorded: anytime__000" in capsys.readouterr().err
+    # a file is one session: --session naming another is refused (it was left unread, and
+    # the file's own session exported as if it were the one asked for)
+    for recorded_file in (folder / "anytime__000.rrd", folder / "anytime__000.events.parquet"):
+        assert main(["export", str(recorded_file), "--session", "none__000",
+                     "--out", str(tmp_path / "x.csv")]) == 2
+        assert (f"{recorded_file}: a file of session 'anytime__000', and --session asks for "
+                f"'none__000'; give its folder") in capsys.readouterr().err
+    assert not (tmp_path / "x.csv").exists()
+    assert main(["replay", str(folder / "anytime__000.rrd"), "--session", "anytime__000",
+                 "--check"]) == 0
+    assert "anytime__000: 80 problems" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("fmt", ["csv", "parquet"])

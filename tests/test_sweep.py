@@ -7,6 +7,8 @@ import errno
 import json
 import multiprocessing
 import os
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -166,6 +168,13 @@ def test_a_folder_of_protocol_files_is_no_run_folder(tmp_path):
     with pytest.raises(RunFolderError, match="this run folder holds another sweep .*seed: 3 "
                                              "there, 4 here"):
         run_protocol(small_protocol(seed=4), run_dir=folder, progress=False)
+    # what status finds where a run folder was expected is said as what it is
+    for path, found in ((tmp_path / "protocol.toml", "a file"),
+                        (tmp_path / "first" / "sessions", "no protocol.toml in it"),
+                        (tmp_path / "gone", "no such folder")):
+        with pytest.raises(RunFolderError, match=f"expected a run folder with protocol.toml, "
+                                                 f"found {found}$"):
+            sweep_status(path)
 
 
 def test_a_run_folder_of_another_sweep_is_refused(tmp_path):
@@ -254,13 +263,20 @@ def test_a_session_that_cannot_be_written_stops_the_sweep_with_how_to_finish(tmp
     assert json.loads((folder / "run.json").read_text())["status"] == "interrupted"
 
 
-def test_a_resume_refuses_a_map_file_that_changed(tmp_path):
+def _run_on_a_map_file(tmp_path: Path) -> tuple[Path, Protocol, Path]:
+    """(the map file, the protocol, its finished run folder): two sessions on a copy of
+    Woods2."""
     woods = tmp_path / "woods.txt"
     woods.write_text((resources.files("study.world") / "maps" / "woods2.txt").read_text())
     protocol = small_protocol(experiments=2, problems=5, conditions=(
         Condition(name="a", world=WorldConfig(map=str(woods))),))
     folder = tmp_path / "run"
     run_protocol(protocol, run_dir=folder, progress=False)
+    return woods, protocol, folder
+
+
+def test_a_resume_refuses_a_map_file_that_changed(tmp_path):
+    woods, protocol, folder = _run_on_a_map_file(tmp_path)
     original = woods.read_text()
     woods.write_text(original.replace("QQF", "OOF", 1))  # another map, same path
     # a finished sweep is left as it is: nothing more would run into it
@@ -280,6 +296,58 @@ def test_a_resume_refuses_a_map_file_that_changed(tmp_path):
     # the same cells with a comment added are the same map
     woods.write_text("# a note\n" + original)
     assert run_protocol(protocol, run_dir=folder, progress=False).skipped == 1
+
+
+@pytest.mark.parametrize(("content", "found"), [
+    ('{"status": ', r"found a damaged file \(Expecting value: line 1 column 12"),
+    ("[]", "found a JSON list"),
+    ('{"status": 5, "failures": "none"}', "found 'status' = 5, 'failures' = \"none\""),
+])
+def test_a_damaged_run_record_is_named_and_kept(tmp_path, capsys, content, found):
+    # A resume that took a damaged run.json for none would forget what the maps were when the
+    # run started (and run the rest on a changed one: it did) and the failures it recorded.
+    woods, protocol, folder = _run_on_a_map_file(tmp_path)
+    (folder / "sessions" / "a__001.parquet").unlink()
+    woods.write_text(woods.read_text().replace("QQF", "OOF", 1))
+    record = folder / "run.json"
+    record.write_text(content)
+    expected = f"{record}: expected the record study run keeps (a JSON object: status, " \
+               "failures, the maps' digests, ...), "
+    with pytest.raises(RunFolderError, match=re.escape(expected) + found):
+        run_protocol(protocol, run_dir=folder, progress=False)
+    assert not (folder / "sessions" / "a__001.parquet").exists()  # nothing ran
+    assert record.read_text() == content
+    for command in (["status"], ["analyze"], ["run", str(folder / "protocol.toml"),
+                                               "--run-dir"]):
+        assert main([*command, str(folder)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"study: error: {expected}") and "Traceback" not in err, err
+    assert record.read_text() == content
+
+
+def test_a_table_that_may_not_be_read_is_named_not_run_again(tmp_path):
+    # (root reads any file: the command runs without that power, where the system has setpriv)
+    folder = tmp_path / "run"
+    run_protocol(small_protocol(), run_dir=folder, progress=False)
+    table = folder / "sessions" / "a__001.parquet"
+    before = table.read_bytes()
+    table.chmod(0)
+    prefix = []
+    if os.geteuid() == 0:
+        setpriv = shutil.which("setpriv")
+        if setpriv is None:
+            pytest.skip("running as root, and no setpriv to run the command without root's "
+                        "reading of any file")
+        prefix = [setpriv, "--bounding-set=-dac_override,-dac_read_search"]
+    study = [*prefix, sys.executable, "-m", "study"]
+    for command in (["status", str(folder)],
+                    ["run", str(folder / "protocol.toml"), "--run-dir", str(folder)]):
+        done = subprocess.run([*study, *command], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 2, done.stderr
+        assert done.stderr == f"study: error: {table}: Permission denied\n"
+    table.chmod(0o644)
+    assert table.read_bytes() == before
+    assert json.loads((folder / "run.json").read_text())["status"] == "complete"
 
 
 def test_a_changed_map_that_no_session_left_to_run_uses_is_no_reason_to_refuse(tmp_path):

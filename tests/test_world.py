@@ -174,3 +174,8 @@ def test_bad_maps_are_rejected_with_their_line(tmp_path, capsys, text, fragment)
 def test_unknown_map_name_lists_the_builtin_maps():
     with pytest.raises(MapError, match=r"map 'woods9': expected a built-in map name \(woods2\)"):
         load_map("woods9")
+
+
+def test_a_folder_given_as_a_map_is_said_to_be_one(tmp_path):
+    with pytest.raises(MapError, match=r"or a map file, found a folder$"):
+        load_map(tmp_path)

@@ -71,7 +71,13 @@ def locate(path: Path, session: str | None = None) -> SessionFiles:
             raise RunFolderError(f"{path}: expected a Rerun recording (.rrd) or an event table "
                                  f"({TABLE_SUFFIX}, {JOURNAL_SUFFIX}), found a file of neither "
                                  f"kind")
-        return _files_in(path.parent, _session_of(path))
+        name = _session_of(path)
+        if session is not None and session != name:
+            # (a file is one session: another asked for beside it was quietly left unread)
+            raise RunFolderError(f"{path}: a file of session '{name}', and --session asks for "
+                                 f"'{session}'; give its folder to choose a session, or leave "
+                                 f"--session out")
+        return _files_in(path.parent, name)
     folder = path / "sessions" if (path / "sessions").is_dir() else path
     run_folder = folder.parent if folder.name == "sessions" else folder
     order = _condition_order(run_folder / "protocol.toml")
@@ -205,11 +211,14 @@ def _is_an_export(path: Path, fmt: str, columns: list[str], default: bool = Fals
 
 
 def live_session_status(folder: Path) -> str | None:
-    """A live session's status, as its ``session.json`` says (None: none to read)."""
+    """A live session's status, as its ``session.json`` says (None: none to read, or a file
+    that holds no status)."""
     try:
-        return json.loads((folder / "session.json").read_text()).get("status")
+        record = json.loads((folder / "session.json").read_text())
     except (OSError, ValueError):
         return None
+    status = record.get("status") if isinstance(record, dict) else None
+    return status if isinstance(status, str) else None
 
 
 def _problems_counted(ends: int, trials: int, word: str) -> str:

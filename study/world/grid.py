@@ -256,7 +256,7 @@ def load_map(spec: str | Path) -> GridMap:
     if not path.is_file():
         raise MapError(
             f"map '{spec_str}': expected a built-in map name ({', '.join(builtin_maps())}) or a "
-            f"map file, found neither"
+            f"map file, found {'a folder' if path.is_dir() else 'neither'}"
         )
     try:
         text = path.read_text(encoding="utf-8-sig")  # (a byte-order mark is no map cell)
