@@ -4,8 +4,9 @@ Writes into ``RUN_DIR/analysis/`` (or ``--out``):
 
 * ``fig6_steps_to_food.png``, ``fig7_system_error.png``, ``fig8_taught_share.png``,
   ``teaching_amount.png``;
-* ``summary.csv``, ``early.csv`` (first 50 exploit problems per condition), ``spread.csv``
-  (share of taught and descended classifiers), ``claims.csv``;
+* ``summary.csv``, ``curve.csv`` (steps to food and system error at exploit-problem
+  checkpoints), ``early.csv`` (first 50 exploit problems per condition), ``spread.csv`` (share
+  of taught and descended classifiers), ``claims.csv``;
 * ``report.md``: all of the above, with the paper's claims beside what the run measured.
 """
 
@@ -20,7 +21,7 @@ import pandas as pd
 
 from analysis import claims as C
 from analysis import figures, timing
-from analysis.runs import WINDOW, Run, load_run
+from analysis.runs import WINDOW, Run, learning_curve, load_run
 from study.results import format_summary, summarize
 from study.teaching import Timing
 from study.world import MapInfo, grid_tables, load_map
@@ -59,6 +60,8 @@ def analyze(run_folder: Path, out: Path | None = None,
     baseline, teaching = C.baseline_and_teaching(run)
     summary = summarize(run.problems, run.conditions)
     summary.to_csv(out / "summary.csv", index=False)
+    curve = learning_curve(run.problems, run.conditions)
+    curve.to_csv(out / "curve.csv", index=False)
     early = C.early_rows(run)
     pd.DataFrame([dataclasses.asdict(r) for r in early]).to_csv(out / "early.csv", index=False)
     spread = C.spread_rows(run, teaching)
@@ -84,7 +87,7 @@ def analyze(run_folder: Path, out: Path | None = None,
     if timing.applies(run, run.load):
         extra, timing_figures = timing.section(run, run.load, out, target_steps)
     report = out / "report.md"
-    report.write_text(_markdown(run, summary, early, spread, verdicts, made, out, extra,
+    report.write_text(_markdown(run, summary, curve, early, spread, verdicts, made, out, extra,
                                 notes))
     made += timing_figures
     return Analysis(folder=out, report=report, figures=made, claims=verdicts,
@@ -126,9 +129,37 @@ def _fmt(value: float, digits: int = 2) -> str:
         f"{value:.{digits}f}"
 
 
-def _markdown(run: Run, summary: pd.DataFrame, early: list[C.EarlyRow], spread: pd.DataFrame,
-              verdicts: list[C.Claim], made: list[Path], out: Path, extra: list[str],
-              notes: list[str]) -> str:
+def _curve_lines(curve: pd.DataFrame) -> list[str]:
+    """The learning-curve section: one table for steps to food, one for system error."""
+    checkpoints = sorted(curve["exploit_problems"].unique())
+    lines = ["## Learning curve", "",
+             f"Moving average over {WINDOW} exploit problems per experiment, at the exploit "
+             f"problem each column names (the window ends there), then the mean over "
+             f"experiments with the standard deviation across experiments in brackets. "
+             f"Table: `curve.csv`.", ""]
+    cells = curve.set_index(["condition", "exploit_problems"])
+    for title, column, digits in (("steps to food", "steps", 2),
+                                  ("system error", "system_error", 3)):
+        lines += [f"| {title}, exploit problems | " + " | ".join(map(str, checkpoints)) + " |",
+                  "|---|" + "---:|" * len(checkpoints)]
+        for condition in dict.fromkeys(curve["condition"]):
+            row = []
+            for checkpoint in checkpoints:
+                if (condition, checkpoint) not in cells.index:
+                    row.append("-")  # (not reached by this condition's experiments)
+                    continue
+                at = cells.loc[(condition, checkpoint)]
+                sd = at[f"{column}_sd"]
+                row.append(_fmt(at[f"{column}_mean"], digits)
+                           + ("" if math.isnan(sd) else f" ({_fmt(sd, digits)})"))
+            lines.append(f"| {condition} | " + " | ".join(row) + " |")
+        lines += [""]
+    return lines
+
+
+def _markdown(run: Run, summary: pd.DataFrame, curve: pd.DataFrame, early: list[C.EarlyRow],
+              spread: pd.DataFrame, verdicts: list[C.Claim], made: list[Path], out: Path,
+              extra: list[str], notes: list[str]) -> str:
     p = run.protocol
     lines = [f"# Analysis of {p.name}", ""]
     if p.description:
@@ -141,6 +172,8 @@ def _markdown(run: Run, summary: pd.DataFrame, early: list[C.EarlyRow], spread: 
     if notes:
         lines += ["", "Note: " + "; ".join(notes) + "."]
     lines += ["", "## Summary", "", format_summary(summary), ""]
+    if not curve.empty:
+        lines += _curve_lines(curve)
     lines += ["## Early performance (first 50 exploit problems)", "",
               "| condition | teaching trials | steps to food | 95% CI ± | no teaching / this | "
               "p (better than no teaching) |", "|---|---:|---:|---:|---:|---:|"]
@@ -178,5 +211,5 @@ def _markdown(run: Run, summary: pd.DataFrame, early: list[C.EarlyRow], spread: 
         lines += [f"![{path.stem}]({path.relative_to(out)})", ""]
     lines += [f"Curves: moving average over {WINDOW} exploit problems per experiment, then the "
               f"mean over experiments with a t-based 95% band. Tables: `summary.csv`, "
-              f"`early.csv`, `spread.csv`, `claims.csv`.", ""]
+              f"`curve.csv`, `early.csv`, `spread.csv`, `claims.csv`.", ""]
     return "\n".join(lines)

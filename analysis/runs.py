@@ -25,6 +25,8 @@ from study.sweep import read_record, stored_protocol
 
 #: Moving-average window of the literature's learning curves (exploit problems).
 WINDOW = 50
+#: Exploit problems at which the learning curve is tabulated (``curve.csv``).
+CHECKPOINTS = (50, 100, 250, 500, 1000, 1500, 2000, 2500)
 
 
 @dataclass(frozen=True)
@@ -164,12 +166,45 @@ def band(matrix: pd.DataFrame) -> Band:
 
 
 def exploit_curve(problems: pd.DataFrame, condition: str, column: str,
-                  window: int = WINDOW) -> pd.DataFrame:
+                  window: int = WINDOW, by: str = "problem") -> pd.DataFrame:
     """Moving average over ``window`` exploit problems, one column per experiment, indexed by
-    the problem number at the end of each window."""
+    the problem number at the end of each window (``by="problem"``) or by the number of exploit
+    problems up to and including it (``by="exploit"``: ``window`` for the first window)."""
     rows = problems[(problems["condition"] == condition) & (problems["phase"] == "exploit")]
-    wide = rows.pivot(index="problem", columns="experiment", values=column).sort_index()
+    if by == "exploit":
+        rows = rows.sort_values(["experiment", "problem"])
+        rows = rows.assign(exploit=rows.groupby("experiment").cumcount() + 1)
+    elif by != "problem":
+        raise ValueError(f"by: expected 'problem' or 'exploit', got {by!r}")
+    wide = rows.pivot(index=by, columns="experiment", values=column).sort_index()
     return wide.rolling(window, min_periods=window).mean().dropna(how="all")
+
+
+def learning_curve(problems: pd.DataFrame, conditions: list[str],
+                   checkpoints: tuple[int, ...] = CHECKPOINTS,
+                   window: int = WINDOW) -> pd.DataFrame:
+    """Steps to food and system error at exploit-problem checkpoints, one row per condition and
+    checkpoint: the moving average over ``window`` exploit problems ending at the checkpoint's
+    exploit problem, per experiment, then the mean and the standard deviation (``ddof=1``)
+    across the experiments that reached it. Checkpoints that no experiment of a condition
+    reached are left out."""
+    rows = []
+    for condition in conditions:
+        curves = {column: exploit_curve(problems, condition, column, window, by="exploit")
+                  for column in ("steps", "system_error")}
+        for checkpoint in checkpoints:
+            if checkpoint not in curves["steps"].index:
+                continue
+            row = {"condition": condition, "exploit_problems": checkpoint,
+                   "experiments": int(curves["steps"].loc[checkpoint].notna().sum())}
+            for column, curve in curves.items():
+                values = curve.loc[checkpoint].dropna()
+                row[f"{column}_mean"] = float(values.mean())
+                row[f"{column}_sd"] = float(values.std(ddof=1)) if len(values) > 1 else np.nan
+            rows.append(row)
+    columns = ["condition", "exploit_problems", "experiments", "steps_mean", "steps_sd",
+               "system_error_mean", "system_error_sd"]
+    return pd.DataFrame(rows, columns=columns)
 
 
 def taught_share(problems: pd.DataFrame, condition: str, by: str) -> pd.DataFrame:

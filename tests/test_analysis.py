@@ -69,6 +69,40 @@ def test_the_reports_numbers_come_from_the_table(run_folder, analysed):
     assert f"| {expected_share:.0%} |" in report
 
 
+def test_the_learning_curve_is_the_moving_average_at_each_checkpoint(run_folder, analysed):
+    """curve.csv and the report's learning-curve section: per experiment the mean of the 50
+    exploit problems ending at the checkpoint's, then the mean and the sample standard deviation
+    across experiments; checkpoints past the run (600 exploit problems here) left out."""
+    import statistics
+
+    table = read_table(run_folder / "problems.parquet")
+    curve = pd.read_csv(analysed.folder / "curve.csv")
+    report = analysed.report.read_text()
+    section = report.split("## Learning curve", 1)[1].split("\n## ", 1)[0]
+    exploit = table[table["phase"] == "exploit"].sort_values(["experiment", "problem"])
+    for condition in ("no-teaching", "pre-5", "pre-20"):
+        rows = curve[curve["condition"] == condition].set_index("exploit_problems")
+        assert rows.index.tolist() == [50, 100, 250, 500]
+        for column, digits in (("steps", 2), ("system_error", 3)):
+            cells = []
+            for checkpoint in (50, 100, 250, 500):
+                windows = [rows_of[column].tolist()[checkpoint - 50:checkpoint]
+                           for _, rows_of in exploit[exploit["condition"] == condition]
+                           .groupby("experiment")]
+                means = [sum(w) / len(w) for w in windows]
+                assert all(len(w) == 50 for w in windows) and len(means) == 3
+                mean, sd = statistics.mean(means), statistics.stdev(means)
+                assert rows.loc[checkpoint, f"{column}_mean"] == pytest.approx(mean)
+                assert rows.loc[checkpoint, f"{column}_sd"] == pytest.approx(sd)
+                assert rows.loc[checkpoint, "experiments"] == 3
+                cells.append(f"{mean:.{digits}f} ({sd:.{digits}f})")
+            assert f"| {condition} | {' | '.join(cells)} |" in section, (condition, column)
+    # the first checkpoint is the early window of early.csv
+    early = pd.read_csv(analysed.folder / "early.csv").set_index("condition")
+    first = curve[curve["exploit_problems"] == 50].set_index("condition")
+    assert first["steps_mean"].to_dict() == pytest.approx(early["mean"].to_dict())
+
+
 def test_the_claims_table_gives_a_verdict_for_each_claim(analysed):
     result = analysed
     claims = pd.read_csv(result.folder / "claims.csv")
