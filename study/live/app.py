@@ -303,9 +303,9 @@ class LiveSession:
     part: int = 1
     """Its place in the participant's order of conditions (1-based)."""
     screen: str = "session"
-    #: Why the session is held; it is paused while any hold is on. "key": space or the pause
-    #: button (space again lifts it); "device": an open joystick unplugged (plugging one in, or
-    #: a key, lifts it); "quit": the quit question on screen (any other key lifts it).
+    #: Why the session is held; it is paused while any hold is on. "key": space, p or the pause
+    #: button (any of them again lifts it); "device": an open joystick unplugged (plugging one
+    #: in, or a key, lifts it); "quit": the quit question on screen (any other key lifts it).
     _holds: set[str] = field(default_factory=set)
 
     def __post_init__(self) -> None:
