@@ -44,6 +44,7 @@ class InlineExecutor(cf.Executor):
     """
 
     def submit(self, fn: Callable, /, *args: Any, **kwargs: Any) -> cf.Future:
+        """Call ``fn(*args, **kwargs)`` now, in this process; the future returned is done."""
         future: cf.Future = cf.Future()
         future.set_running_or_notify_cancel()
         try:

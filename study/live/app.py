@@ -81,6 +81,7 @@ class LiveEnvironment(simpy.rt.RealtimeEnvironment):
     unpaced = False
 
     def step(self) -> None:
+        """Process the next event, waiting for its real time unless :attr:`unpaced`."""
         if self.unpaced:
             return simpy.Environment.step(self)
         return super().step()

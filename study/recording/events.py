@@ -147,6 +147,7 @@ class StepBatch:
         return len(self.seq)
 
     def to_batch(self, session: str) -> pa.RecordBatch:
+        """The steps as ``step`` events of ``session`` in the event schema (other fields null)."""
         n = len(self)
         flat = np.asarray(self.prediction, dtype=np.float64)
         width = flat.shape[1] if flat.ndim == 2 else 0

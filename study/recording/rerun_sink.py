@@ -162,6 +162,9 @@ class RerunSink:
         return indexes
 
     def write(self, batch: pa.RecordBatch) -> None:
+        """Send the batch to Rerun: every event's fields; steps drawn as the animat, the sensor
+        panel and the prediction array; problem ends, teacher states, load metrics and the text
+        log by kind. With ``durable``, wait until Rerun has written it."""
         is_step = pc.equal(batch.column("kind"), "step")
         if pc.any(is_step).as_py():
             steps = batch.filter(is_step)

@@ -31,6 +31,7 @@ class TableSink:
         self.batches: list[pa.RecordBatch] = []
 
     def write(self, batch: pa.RecordBatch) -> None:
+        """Keep the batch (in memory, as it is)."""
         self.batches.append(batch)
 
     def close(self) -> None:
@@ -56,6 +57,7 @@ class JournalSink:
         self._file.flush()  # the schema is on disk from the start: an empty journal still reads
 
     def write(self, batch: pa.RecordBatch) -> None:
+        """Append the batch to the journal and hand it to the OS (it survives a killed process)."""
         self._writer.write_batch(batch)
         self._file.flush()
 

@@ -61,12 +61,14 @@ class WoodsEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode on a random blank cell; return its observation and ``{"cell": ...}``."""
         super().reset(seed=seed)
         self._world = Woods(self.grid, max_steps=self.max_steps, rng=self.np_random)
         observation = self._world.reset()
         return observation_bits(observation), {"cell": self._world.cell}
 
     def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Move to the neighbour ``action`` names (0 = N, clockwise); the gymnasium 5-tuple."""
         if self._world is None:
             raise RuntimeError("WoodsEnv.step() called before reset(); call env.reset() first")
         if not self.action_space.contains(action):
@@ -76,6 +78,7 @@ class WoodsEnv(gymnasium.Env):
             "cell": self._world.cell}
 
     def render(self) -> str | None:
+        """With ``render_mode="ansi"``: the map as text, the animat as ``*``; else None."""
         if self.render_mode != "ansi" or self._world is None:
             return None
         row, col = self._world.position
