@@ -152,6 +152,39 @@ def test_a_killed_pool_worker_is_replaced_and_its_session_run_again(tmp_path):
             expected / f"{table}.parquet").read_bytes()
 
 
+def test_a_session_whose_worker_dies_every_time_is_reported_as_failed(tmp_path):
+    """A session that takes its worker down (a crash, the machine's OOM killer) is run again on
+    a fresh pool - and after the third death reported as failed, not run again for ever."""
+    protocol = small_protocol(experiments=1, problems=100_000, conditions=(Condition(name="a"),))
+    folder = tmp_path / "run"
+    done, killed = threading.Event(), []
+
+    def kill_every_worker() -> None:
+        # (each within some 10 ms of its start: long before it could finish the session)
+        while not done.is_set():
+            for child in multiprocessing.active_children():
+                if child.pid and child.pid not in killed:
+                    os.kill(child.pid, signal.SIGKILL)
+                    killed.append(child.pid)
+            time.sleep(0.01)
+
+    killer = threading.Thread(target=kill_every_worker, daemon=True)
+    killer.start()
+    try:
+        with pytest.raises(SweepFailed) as info:
+            run_protocol(protocol, run_dir=folder, workers=2, progress=False)
+    finally:
+        done.set()
+        killer.join(timeout=5)
+    assert str(info.value).startswith("1 of 1 sessions failed:\n  a__000 (condition 'a', "
+                                      "experiment 0, seed 3): RuntimeError: its worker "
+                                      "process died 3 times")
+    record = json.loads((folder / "run.json").read_text())
+    assert record["status"] == "failed" and record["pool_restarts"] == 3
+    assert [f["session"] for f in record["failures"]] == ["a__000"]
+    assert not list((folder / "sessions").glob("*.parquet"))
+
+
 def test_a_folder_of_protocol_files_is_no_run_folder(tmp_path):
     """A protocol.toml of one's own (not a resolved one) was taken for another sweep's, its
     differences listed setting by setting."""
