@@ -305,10 +305,17 @@ def _check_workers(client, asked: str) -> None:
     (``asked``: where the cluster was asked for, as :attr:`BackendSpec.cluster_option`)."""
     try:
         identities = client.run(worker_identity)
-    except (ImportError, ModuleNotFoundError) as exc:
-        raise StudyError(f"{asked}: the Dask workers cannot import the study "
-                         f"package ({exc}); install ics-study where the workers run (see "
-                         f"'Running on a cluster' in the README)") from None
+    except Exception as exc:  # noqa: BLE001 - what a worker raised, as Dask hands it on
+        # A worker that cannot unpickle worker_identity (no study to import) fails the run,
+        # and the scheduler passes its error on as a plain Exception with the error's repr
+        # (an ImportError only where the client spoke to the worker itself).
+        text = str(exc)
+        if isinstance(exc, ImportError) or "ImportError" in text or "ModuleNotFound" in text:
+            raise StudyError(f"{asked}: the Dask workers cannot import the study "
+                             f"package ({text}); install ics-study where the workers run (see "
+                             f"'Running on a cluster' in the README)") from None
+        raise StudyError(f"{asked}: the Dask workers could not say what they run "
+                         f"({type(exc).__name__}: {text})") from None
     mine = _study_version()
     for worker, identity in identities.items():
         if identity["ics-study"] != mine:

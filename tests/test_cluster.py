@@ -7,9 +7,11 @@ module. Every sweep is compared with a run in this process, byte for byte.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -32,10 +34,10 @@ DASK = Path(sys.executable).with_name("dask")
 TABLES = ("problems", "events", "load")
 
 
-@pytest.fixture(scope="module")
-def cluster(tmp_path_factory):
-    """A scheduler and two workers started by hand; yields the scheduler's address."""
-    folder = tmp_path_factory.mktemp("dask")
+@contextlib.contextmanager
+def started_cluster(folder: Path, workers: int = 2, env: dict | None = None):
+    """A scheduler and ``workers`` single-thread workers (run with ``env``), started by hand
+    as the README says; yields the scheduler's address, and stops them after."""
     scheduler_file = folder / "scheduler.json"
     logs = [open(folder / name, "wb") for name in ("scheduler.log", "workers.log")]
     scheduler = subprocess.Popen(
@@ -43,25 +45,32 @@ def cluster(tmp_path_factory):
         [DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
          "--dashboard-address", "127.0.0.1:0", "--scheduler-file", scheduler_file],
         stdout=logs[0], stderr=subprocess.STDOUT)
-    workers = subprocess.Popen(
-        [DASK, "worker", "--scheduler-file", scheduler_file, "--nworkers", "2", "--nthreads",
-         "1", "--no-dashboard", "--host", "127.0.0.1"], stdout=logs[1],
-        stderr=subprocess.STDOUT)
+    worker_processes = subprocess.Popen(
+        [DASK, "worker", "--scheduler-file", scheduler_file, "--nworkers", str(workers),
+         "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"], stdout=logs[1],
+        stderr=subprocess.STDOUT, env=env)
     try:
         address = _address_from(scheduler_file, scheduler, deadline=time.monotonic() + 60)
         with Client(address, timeout=30) as client:
-            client.wait_for_workers(2, timeout=60)
+            client.wait_for_workers(workers, timeout=60)
         yield address
     finally:
-        for process in (workers, scheduler):
+        for process in (worker_processes, scheduler):
             process.terminate()
-        for process in (workers, scheduler):
+        for process in (worker_processes, scheduler):
             try:
                 process.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 process.kill()
         for log in logs:
             log.close()
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """A scheduler and two workers started by hand; yields the scheduler's address."""
+    with started_cluster(tmp_path_factory.mktemp("dask")) as address:
+        yield address
 
 
 def _address_from(scheduler_file: Path, scheduler: subprocess.Popen, *, deadline: float) -> str:
@@ -214,6 +223,34 @@ def test_an_unreachable_scheduler_is_a_clear_error(tmp_path, capsys, monkeypatch
     err = capsys.readouterr().err
     assert err.startswith("study: error: DASK_SCHEDULER_ADDRESS=tcp://127.0.0.1:9: could not "
                           "reach a Dask scheduler there ("), err
+
+
+@pytest.mark.parametrize("worker_has", ["another version", "a study that fails to import"])
+def test_workers_that_cannot_run_this_study_are_refused_in_one_line(tmp_path, capsys,
+                                                                   worker_has):
+    # What the workers import, shadowed from their PYTHONPATH: another ics-study's metadata,
+    # or a study package that fails to import (as where it is not installed)
+    shadow = tmp_path / "shadow"
+    if worker_has == "another version":
+        info = shadow / "ics_study-0.0.1.dist-info"
+        info.mkdir(parents=True)
+        (info / "METADATA").write_text("Metadata-Version: 2.1\nName: ics-study\n"
+                                       "Version: 0.0.1\n")
+        expected = (r"worker tcp://127\.0\.0\.1:\d+ runs ics-study 0\.0\.1, this machine "
+                    r"\S+; install the same version on both")
+    else:
+        (shadow / "study").mkdir(parents=True)
+        (shadow / "study" / "__init__.py").write_text(
+            "raise ImportError('no study here')\n")
+        expected = (r"the Dask workers cannot import the study package \(.*no study here.*\); "
+                    r"install ics-study where the workers run")
+    env = {**os.environ, "PYTHONPATH": str(shadow)}
+    with started_cluster(tmp_path, workers=1, env=env) as address:
+        assert main(["run", "--cluster", address, "--run-dir", str(tmp_path / "run"),
+                     "--experiments", "1", "--problems", "5", "--quiet", "--no-analyze"]) == 2
+    err = capsys.readouterr().err
+    assert re.fullmatch(rf"study: error: --cluster {address}: {expected}.*\n", err), err
+    assert not (tmp_path / "run" / "sessions").exists()
 
 
 def test_the_scheduler_address_comes_from_the_environment_unless_workers_are_asked_for():
