@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pytest
+import simpy
 import simpy.rt
 
 from study.ics import XCS, XCSConfig
@@ -374,12 +375,20 @@ def test_a_log_with_an_unknown_teacher_state_is_refused_by_name():
 
 def test_the_same_processes_run_on_the_real_time_clock():
     """A 3-second real-time session takes 3 s of wall time (+/- 0.1 s)."""
-    env = simpy.rt.RealtimeEnvironment(factor=1.0, strict=False)
     cond = dataclasses.replace(condition("woods2", timing=Timing.PASSIVE, budget=100,
                                          trigger=Trigger.ALWAYS),
                                clock=ClockConfig(step_s=0.2, reset_s=0.2, available_s=60.0))
+    # The same 3 s on the plain clock first, with the same seeds (so the same steps): the
+    # learner's kernels are compiled here when the numba cache is cold (some 20 s), not inside
+    # the timed run, whose clock would otherwise start late and race to catch up.
+    warm = simpy.Environment()
+    build_session(cond, 0, run_seed=1, problems=1000, env=warm).scheduler.start()
+    warm.run(until=3.0)
+    env = simpy.rt.RealtimeEnvironment(factor=1.0, strict=False)
     built = build_session(cond, 0, run_seed=1, problems=1000, env=env)
     built.scheduler.start()
+    # A real-time clock counts from its creation: building the session is not part of the 3 s
+    env.sync()
     begin = time.monotonic()
     env.run(until=3.0)
     elapsed = time.monotonic() - begin
