@@ -14,7 +14,7 @@ import simpy
 import simpy.rt
 
 from study.ics import XCS, XCSConfig
-from study.load_model import ClockConfig, LoadMetrics, TeacherState, load_metrics
+from study.load_model import ClockConfig, LoadConfig, LoadMetrics, TeacherState, load_metrics
 from study.protocol import Condition, WorldConfig
 from study.session import RecordingPlan, build_session, run_session
 from study.teachers import DwellModel, HumanFactors, ReactionModel
@@ -73,6 +73,22 @@ def test_pre_teaching_by_hand(one_cell):
     assert states(result)[:5] == [(0.0, "watching"), (0.0, "waiting"), (2.0, "responding"),
                                   (2.5, "teaching"), (3.5, "waiting")]
     assert states(result)[-1] == (10.5, "away")
+
+
+def test_the_load_index_weighs_the_shares_by_the_conditions_load_weights(one_cell):
+    # The pre-teaching by hand above (physical 3 / 100, mental 7.5 / 100), weighted 0.8 / 0.2:
+    # 0.039, where equal weights give 0.0525. Both the load table and the running load the
+    # full recording logs when the teacher leaves (at 10.5 s) use the condition's weights.
+    cond = dataclasses.replace(condition(one_cell, timing=Timing.PRE, trials=3),
+                               load=LoadConfig(w_physical=0.8, w_mental=0.2))
+    result = run_session(cond, 0, run_seed=1, problems=40, plan=RecordingPlan(detail="full"))
+    m = metrics(result)
+    assert (m.physical, m.mental) == (pytest.approx(0.03), pytest.approx(0.075))
+    assert m.load_index == pytest.approx(0.8 * 0.03 + 0.2 * 0.075)
+    events = result.events.to_pandas()
+    running = events[(events["kind"] == "metric") & (events["detail"] == "load_index")]
+    assert running["sim_time"].iloc[-1] == pytest.approx(10.5)
+    assert running["value"].iloc[-1] == pytest.approx(0.039)
 
 
 def test_passive_teaching_by_hand(one_cell):
