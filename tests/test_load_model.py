@@ -381,6 +381,27 @@ def test_a_frame_in_other_dtypes_gives_the_same_load():
                         available_s=10.0) == reference
 
 
+def test_the_latency_p95_interpolates_between_the_two_nearest_latencies():
+    # Four answers and an intervention, their latencies out of order: 0.5, 1.0, 1.5, 2.0, 4.0
+    # sorted. The 95th percentile lies 0.95 x 4 = 3.8 ranks in: 2.0 + 0.8 x (4.0 - 2.0) = 3.6
+    # (NumPy's default, docs/load-model.md); the largest would be 4.0. Other rows' latencies
+    # (none is a response) are not read.
+    kinds = ["teacher_state", "ready", "answer", "answer", "intervention", "answer", "answer",
+             "request", "session_end"]
+    latencies = [np.nan, np.nan, 0.5, 2.0, 1.0, 4.0, 1.5, 9.0, np.nan]
+    events = pd.DataFrame({"seq": range(len(kinds)), "kind": kinds,
+                           "sim_time": [0.0, 0.0, 1.0, 3.0, 4.0, 6.0, 8.0, 9.0, 10.0],
+                           "state": ["watching"] + [None] * (len(kinds) - 1),
+                           "on": [None, True] + [None] * (len(kinds) - 2),
+                           "latency_s": latencies, "problem": 0})
+    m = load_metrics(events, available_s=10.0)
+    assert (m.answered, m.interventions) == (4, 1)
+    assert m.latency_mean_s == pytest.approx(9.0 / 5)
+    assert m.latency_p95_s == pytest.approx(3.6)
+    assert load_metrics(pa.Table.from_pandas(events, preserve_index=False),
+                        available_s=10.0) == m
+
+
 def test_a_log_with_an_unknown_teacher_state_is_refused_by_name():
     events = pd.DataFrame({"seq": [0, 1, 2], "kind": ["teacher_state"] * 3,
                            "sim_time": [0.0, 1.0, 2.0], "state": ["watching", "asleep", "away"],
