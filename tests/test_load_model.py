@@ -126,6 +126,58 @@ def test_a_passive_trigger_that_always_fires_asks_every_step():
     assert (asked["answered"] == asked["steps"]).all()  # a steady teacher answers every one
 
 
+def _one_cell_learner(grid, rules: tuple[tuple[int, float], ...]) -> XCS:
+    """A learner whose rules for ONE_CELL's blank cell are ``rules``, (action, fitness) each:
+    E (2) predicts 1000 and W (6) 10, so the learner chooses E whenever it has an E rule, with
+    E's share of the fitness as its confidence (p_explr = 0: explore problems choose so too)."""
+    learner = XCS(XCSConfig(p_explr=0.0), seed=0)
+    sensed = sensor_string(int(grid_tables(grid).sensors[grid.cell(1, 1)]))
+    for action, fitness in rules:
+        learner.add_classifier(sensed, action, prediction={2: 1000.0, 6: 10.0}[action],
+                               fitness=fitness)
+    return learner
+
+
+NOTHING = ()  #: nothing matches
+ONE_RULE = ((2, 100.0),)  #: one rule matches: confidence 1
+UNSURE = ((2, 30.0), (6, 70.0))  #: confidence 0.3, below the default 0.5
+EVEN = ((2, 50.0), (6, 50.0))  #: confidence 0.5: not below 0.5
+
+
+@pytest.mark.parametrize("rules, trigger, fired", [
+    (NOTHING, Trigger.EMPTY_MATCH_SET, "empty_match_set"),
+    (ONE_RULE, Trigger.EMPTY_MATCH_SET, None),
+    (UNSURE, Trigger.EMPTY_MATCH_SET, None),
+    (EVEN, Trigger.EMPTY_MATCH_SET, None),
+    (NOTHING, Trigger.LOW_CONFIDENCE, "low_confidence"),  # (an empty [M]: confidence 0)
+    (UNSURE, Trigger.LOW_CONFIDENCE, "low_confidence"),
+    (EVEN, Trigger.LOW_CONFIDENCE, None),
+    (NOTHING, Trigger.EITHER, "empty_match_set"),  # both fire; the empty match set is named
+    (UNSURE, Trigger.EITHER, "low_confidence"),
+    (EVEN, Trigger.EITHER, None),
+    (ONE_RULE, Trigger.EITHER, None),
+])
+def test_a_passive_trigger_asks_for_the_state_it_is_about(one_cell, rules, trigger, fired):
+    grid = load_map(one_cell)
+    cond = condition(one_cell, timing=Timing.PASSIVE, budget=1, trigger=trigger)
+    built = build_session(cond, 0, run_seed=1, problems=3,
+                          learner=_one_cell_learner(grid, rules))
+    built.scheduler.run()
+    result = built.result()
+    events = result.events.to_pandas()
+    # the first problem's one step, sensed at 2 s (after the reset), on the rules set above
+    # (later problems' rules are the learner's own)
+    asked = events[(events["kind"] == "request") & (events["problem"] == 0)]
+    first = result.problems.iloc[0]
+    if fired is None:
+        assert asked.empty
+        assert (first["requests"], first["taught"], first["steps"], first["food"]) == (
+            0, 0, 1, True)  # the robot's own move E
+    else:
+        assert list(zip(asked["sim_time"], asked["trigger"])) == [(2.0, fired)]
+        assert (first["requests"], first["answered"], first["taught"]) == (1, 1, 1)
+
+
 def test_a_teacher_slower_than_the_robots_patience_misses_every_request(one_cell):
     slow = dataclasses.replace(STEADY, rt_median_s=2.0)
     result = run_session(condition(one_cell, slow, timing=Timing.PASSIVE, budget=5,
