@@ -538,6 +538,44 @@ def test_a_lapse_stays_a_lapse_when_the_teacher_leaves_before_the_patience_ends(
     assert (miss["sim_time"], miss["detail"]) == (7.0, "lapse")
 
 
+SCRIPTED_ONCE = TeacherConfig(kind=TeacherKind.SCRIPTED, moves=(2,))  #: E once, then declines
+
+
+def test_a_request_the_teacher_declines_is_missed_as_declined(one_cell):
+    # A scripted teacher reacts at once and always notices: the first request (2 s) is
+    # answered with E, the food; every later one is declined on sight and stays open until
+    # the robot's patience (1 s) ends: problem 1 asks at 5 s and gives up at 6 s.
+    cond = condition(one_cell, timing=Timing.PASSIVE, budget=5, trigger=Trigger.ALWAYS,
+                     patience_s=1.0)
+    cond = dataclasses.replace(cond, teaching=dataclasses.replace(cond.teaching,
+                                                                  teacher=SCRIPTED_ONCE))
+    events = run_session(cond, 0, run_seed=1, problems=20).events.to_pandas()
+    answers = events[events["kind"] == "answer"]
+    assert list(zip(answers["sim_time"], answers["request"])) == [(2.0, 1)]
+    declines = events[(events["kind"] == "input") & (events["detail"] == "declined")]
+    misses = events[events["kind"] == "miss"]
+    assert declines["sim_time"].iloc[0] == 5.0
+    assert (misses["sim_time"].iloc[0], misses["request"].iloc[0]) == (6.0, 2)
+    assert len(misses) > 5 and set(misses["detail"]) == {"declined"}
+    assert len(declines) == len(misses)  # each miss was a decline, not an input that came late
+    m = load_metrics(events, available_s=CLOCK.available_s)
+    assert (m.answered, m.missed, m.requests) == (1, len(misses), 1 + len(misses))
+
+
+def test_a_decline_stays_a_decline_when_the_teacher_leaves_before_the_patience_ends(one_cell):
+    # declined at 5 s; the teacher's time ends at 5.5 s, the patience at 6 s: declining was the
+    # teacher's own doing, as a lapse is (not 'gone', which study calibrate leaves out)
+    cond = condition(one_cell, timing=Timing.PASSIVE, budget=5, trigger=Trigger.ALWAYS,
+                     patience_s=1.0)
+    cond = dataclasses.replace(
+        cond, teaching=dataclasses.replace(cond.teaching, teacher=SCRIPTED_ONCE),
+        clock=ClockConfig(step_s=1.0, reset_s=2.0, available_s=5.5))
+    events = run_session(cond, 0, run_seed=1, problems=5).events.to_pandas()
+    assert events.loc[events["kind"] == "teacher_gone", "sim_time"].tolist() == [5.5]
+    miss = events[events["kind"] == "miss"].iloc[0]
+    assert (miss["sim_time"], miss["detail"]) == (6.0, "declined")
+
+
 def test_the_running_load_ends_where_the_load_table_does(one_cell):
     """The `metric` events' counts include the problem in progress: a teacher who leaves in
     mid-problem (here when the budget is used) left its taught steps and requests out."""
