@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import re
 import shutil
+from pathlib import Path
 
 import matplotlib.image
 import pandas as pd
@@ -12,7 +13,7 @@ import pytest
 
 from analysis import claims as C
 from analysis.report import analyze
-from analysis.runs import load_run
+from analysis.runs import Run, load_run
 from study.cli import main
 from study.protocol import Condition, Protocol
 from study.results import read_table
@@ -164,6 +165,49 @@ def test_amounts_of_teaching_are_compared_teacher_by_teacher():
     assert claim.verdict == "partly reproduced"
     assert "b: Spearman rho = -0.50; they do not fall at every step; the lowest is at 5 " \
         "trials" in claim.why
+
+
+def _spread_run(macro: tuple[float, float, float], micro: tuple[float, float, float]) -> Run:
+    """A run of pre-10 (two experiments) whose share of taught and descended classifiers is set
+    by hand, by macroclassifiers and by numerosity: 90% after problems 0 and 1000, and each's
+    share at 100, at 500 and beyond 1000 (1050 and 1100, one point below and above it), as
+    means of two experiments 4 points apart."""
+    def shares(at_100, at_500, beyond):
+        return {0: (0.9, 0.9), 100: (at_100, at_100), 500: (at_500 - 0.02, at_500 + 0.02),
+                1000: (0.9, 0.9), 1050: (beyond - 0.03, beyond + 0.01),
+                1100: (beyond - 0.01, beyond + 0.03)}
+
+    by_macro, by_micro = shares(*macro), shares(*micro)
+    rows = [{"condition": "pre-10", "experiment": experiment, "problem": problem,
+             "macro": 1000, "taught_macro": 200, "descended_macro": round(1000 * share) - 200,
+             "micro": 2000, "taught_micro": 0, "descended_micro": round(2000 * other)}
+            for problem in by_macro
+            for experiment, (share, other) in enumerate(zip(by_macro[problem], by_micro[problem]))]
+    protocol = Protocol(name="spread", conditions=(
+        Condition(name="pre-10", teaching=TeachingConfig(timing=Timing.PRE, trials=10)),))
+    return Run(folder=Path("."), protocol=protocol, problems=pd.DataFrame(rows), record={},
+               complete=True)
+
+
+@pytest.mark.parametrize("macro, micro, verdict", [
+    ((0.4, 0.66, 0.96), (0.4, 0.66, 0.96), "reproduced"),  # just at least 65% and 95%
+    ((0.4, 0.64, 0.96), (0.4, 0.64, 0.96), "partly reproduced"),  # too low at 500, then grows
+    ((0.4, 0.66, 0.94), (0.4, 0.66, 0.94), "partly reproduced"),  # not about 100% beyond 1000
+    ((0.4, 0.66, 0.96), (0.4, 0.66, 0.94), "partly reproduced"),  # by numerosity it is not
+    ((0.4, 0.66, 0.96), (0.4, 0.64, 0.96), "partly reproduced"),  # nor here
+    ((0.4, 0.66, 0.45), (0.4, 0.66, 0.45), "not reproduced"),  # beyond 1000 below a half
+    ((0.7, 0.66, 0.6), (0.7, 0.66, 0.6), "not reproduced"),  # lower beyond 1000 than at 100
+])
+def test_the_spread_claim_reads_the_shares_at_500_and_beyond_1000(macro, micro, verdict):
+    # the thresholds the shares above are set either side of
+    assert (C.SPREAD_AT_500, C.SPREAD_BEYOND_1000) == (0.65, 0.95)
+    claim = C._spread_claim(_spread_run(macro, micro), [("pre-10", 10)])
+    assert claim.verdict == verdict, claim.why
+    at_500, beyond = min(macro[1], micro[1]), min(macro[2], micro[2])  # the lower of the two
+    assert claim.why.endswith(f"at problem 500 it is {at_500:.0%}, beyond 1000 {beyond:.0%}.")
+    assert claim.measured.startswith(f"pre-10 by macroclassifiers: 90% at problem 0, "
+                                     f"{macro[0]:.0%} at 100, {macro[1]:.0%} at 500, 90% at "
+                                     f"1000, {macro[2]:.0%} beyond 1000; pre-10 by numerosity")
 
 
 def test_about_twice_counts_only_when_it_is_significant(run_folder):
@@ -411,7 +455,7 @@ def test_a_timing_run_without_no_teaching_has_no_default_target(timing_run, tmp_
 def test_a_run_is_analysed_with_the_map_it_ran_on(tmp_path):
     from importlib import resources
 
-    from analysis.runs import load_run
+    from analysis.runs import Run, load_run
     from study.errors import RunFolderError
     from study.protocol import WorldConfig
 
