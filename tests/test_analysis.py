@@ -402,6 +402,30 @@ def test_the_load_table_is_the_mean_of_the_sessions(timing_run):
                                                                        "answered"] <= 5)
 
 
+def _not_dominated(table: pd.DataFrame) -> set[str]:
+    """The conditions no other has at most the load and at most the early steps of, and less of
+    one: every pair compared."""
+    points = list(zip(table["condition"], table["load_index"], table["early_steps"]))
+    return {name for name, load, steps in points
+            if not any(l2 <= load and s2 <= steps and (l2 < load or s2 < steps)
+                       for _, l2, s2 in points)}
+
+
+def test_the_pareto_frontier_is_every_condition_not_dominated():
+    from analysis.timing import pareto
+
+    table = pd.DataFrame([
+        ("none", 0.0, 10.0), ("b", 0.1, 6.0),
+        ("c", 0.2, 6.0),  # as good as b, at more load
+        ("d", 0.3, 3.0), ("d-again", 0.3, 3.0),  # the same point twice: neither beats the other
+        ("e", 0.3, 4.0), ("f", 0.5, 3.0), ("g", 0.6, 2.0), ("h", 0.7, 2.5)],
+        columns=["condition", "load_index", "early_steps"])
+    frontier = pareto(table.sample(frac=1.0, random_state=1))  # (rows in no particular order)
+    assert set(frontier["condition"]) == _not_dominated(table) == {"none", "b", "d", "d-again",
+                                                                   "g"}
+    assert frontier["load_index"].tolist() == [0.0, 0.1, 0.3, 0.3, 0.6]  # by load
+
+
 def test_the_pareto_frontier_is_not_dominated(timing_run):
     _, result = timing_run
     table = pd.read_csv(result.folder / "load_by_condition.csv")
@@ -412,6 +436,9 @@ def test_the_pareto_frontier_is_not_dominated(timing_run):
                        & ((table["load_index"] < row.load_index)
                           | (table["early_steps"] < row.early_steps))]
         assert better.empty, row.condition
+    # and no condition that is not dominated is left out
+    assert set(frontier["condition"]) == _not_dominated(table)
+    assert len(frontier) >= 2
     assert "none" in frontier["condition"].tolist()  # no load at all is never dominated
 
 
