@@ -8,6 +8,7 @@ import shutil
 from pathlib import Path
 
 import matplotlib.image
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -34,19 +35,70 @@ def run_folder(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def analysed(run_folder):
-    return analyze(run_folder)
+def analysed_and_drawn(run_folder):
+    """The run's analysis, and its figures by file name, caught as they were saved (a PNG of
+    empty axes is as readable as one with curves: their lines are read back)."""
+    from analysis import figures
+
+    drawn = {}
+    save = figures._save
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(figures, "_save", lambda fig, path: (drawn.update({path.name: fig}),
+                                                           save(fig, path))[1])
+        return analyze(run_folder), drawn
 
 
-def test_figures_are_written_as_readable_pngs(analysed):
-    result = analysed
+@pytest.fixture(scope="module")
+def analysed(analysed_and_drawn):
+    return analysed_and_drawn[0]
+
+
+def test_figures_are_readable_pngs_that_draw_the_tables_numbers(run_folder, analysed_and_drawn):
+    result, drawn = analysed_and_drawn
     names = sorted(p.name for p in result.figures)
     assert names == ["fig6_steps_to_food.png", "fig7_system_error.png", "fig8_taught_share.png",
-                     "teaching_amount.png"]
+                     "teaching_amount.png"] == sorted(drawn)
     for path in result.figures:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         height, width = matplotlib.image.imread(path).shape[:2]
         assert width >= 1000 and height >= 600, path.name
+    # the curves, against numbers taken from the table by hand
+    table = read_table(run_folder / "problems.parquet")
+    exploit = table[table["phase"] == "exploit"].sort_values(["experiment", "problem"])
+    conditions = ["no-teaching", "pre-5", "pre-20"]
+
+    def curves(ax) -> dict:
+        return {line.get_label(): line for line in ax.lines if line.get_label() in conditions}
+
+    def last_window(condition: str, column: str) -> float:
+        """The moving average's last point: each experiment's last 50 exploit problems."""
+        rows = exploit[exploit["condition"] == condition]
+        return rows.groupby("experiment").tail(50).groupby("experiment")[column].mean().mean()
+
+    for ax in drawn["fig6_steps_to_food.png"].axes:  # the whole run, and its start
+        assert set(curves(ax)) == set(conditions)
+    whole_run = curves(drawn["fig6_steps_to_food.png"].axes[0])
+    errors = curves(drawn["fig7_system_error.png"].axes[0])
+    for condition in conditions:
+        for line, column in ((whole_run[condition], "steps"), (errors[condition], "system_error")):
+            x, y = line.get_xdata(), line.get_ydata()
+            # a value for every exploit problem from the 50th on, ending at the last one
+            assert len(x) == 600 - 49 and x[-1] == 1199 and np.isfinite(y).all()
+            assert y[-1] == pytest.approx(last_window(condition, column)), (condition, column)
+    for ax, by in zip(drawn["fig8_taught_share.png"].axes, ("macro", "micro")):
+        lines = curves(ax)
+        assert set(lines) == {"pre-5", "pre-20"}  # the taught conditions
+        for condition, line in lines.items():
+            first = table[(table["condition"] == condition) & (table["problem"] == 0)]
+            share = ((first[f"taught_{by}"] + first[f"descended_{by}"]) / first[by]).mean()
+            assert line.get_xdata()[0] == 0 and line.get_ydata()[0] == pytest.approx(100 * share)
+            assert ((0 <= line.get_ydata()) & (line.get_ydata() <= 100)).all()
+    early = pd.read_csv(result.folder / "early.csv")
+    (ax,) = drawn["teaching_amount.png"].axes
+    (bars,) = ax.containers  # the error bars: the line through the means, its caps, its bars
+    points = bars.lines[0]
+    assert points.get_xdata().tolist() == [0, 5, 20]
+    assert points.get_ydata() == pytest.approx(early["mean"].to_numpy())
 
 
 def test_the_reports_numbers_come_from_the_table(run_folder, analysed):
