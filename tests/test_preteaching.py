@@ -61,7 +61,10 @@ def test_a_scripted_pre_teaching_is_reproducible():
     first = run_session(condition, 1, run_seed=5, problems=30).problems
     again = run_session(condition, 1, run_seed=5, problems=30).problems
     assert first.equals(again)
-    assert first[first["phase"] == "teach"]["taught"].sum() <= 3
+    # the script's three moves, one per step, and no more: the first trial starts next to the
+    # food (its one step taught), the second is taught its first two steps, then goes on alone
+    trials = first[first["phase"] == "teach"]
+    assert trials["taught"].tolist() == [1, 2] and trials["steps"].tolist()[0] == 1
 
 
 def test_pre_teaching_with_the_oracle_improves_early_steps_to_food():

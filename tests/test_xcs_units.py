@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from study.errors import ConfigError
@@ -366,5 +367,4 @@ def test_evaluation_problems_do_not_change_later_learning(woods2):
                     run_problem_fast(probe, learner, Mode.EVALUATE, probe.draw_start())
         return learner.population()
 
-    pd_testing = pytest.importorskip("pandas.testing")
-    pd_testing.assert_frame_equal(learn(False), learn(True))
+    pd.testing.assert_frame_equal(learn(False), learn(True))
