@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import signal
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from study.ics import XCS, XCSConfig
 from study.world import Woods, load_map
+
+#: The protocols shipped with the project, found from this file (not from the folder pytest was
+#: started in, which need not be the checkout).
+PROTOCOLS = Path(__file__).resolve().parent.parent / "protocols"
 
 
 def pytest_configure(config):

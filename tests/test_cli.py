@@ -14,6 +14,7 @@ import pytest
 
 from study.cli import main
 from study.errors import study_command, study_hint
+from tests.conftest import PROTOCOLS
 
 
 def test_run_with_the_embedded_default(tmp_path, capsys):
@@ -40,9 +41,9 @@ def test_run_with_the_embedded_default(tmp_path, capsys):
 
 
 def test_run_a_protocol_file_in_parallel(tmp_path, capsys):
-    code = main(["run", "protocols/woods2-xcs.toml", "--out", str(tmp_path), "--workers", "2",
-                 "--experiments", "2", "--problems", "20", "--seed", "9", "--quiet",
-                 "--no-analyze"])
+    code = main(["run", str(PROTOCOLS / "woods2-xcs.toml"), "--out", str(tmp_path),
+                 "--workers", "2", "--experiments", "2", "--problems", "20", "--seed", "9",
+                 "--quiet", "--no-analyze"])
     assert code == 0
     assert next(tmp_path.iterdir()).name.startswith("woods2-xcs__seed9__")
 
@@ -114,7 +115,7 @@ def test_hints_name_the_study_command_as_it_can_be_typed_again(tmp_path, monkeyp
 
 def test_status_of_a_run_folder_and_its_resume(tmp_path, capsys):
     folder = tmp_path / "run"
-    arguments = ["run", "protocols/woods2-xcs.toml", "--run-dir", str(folder),
+    arguments = ["run", str(PROTOCOLS / "woods2-xcs.toml"), "--run-dir", str(folder),
                  "--experiments", "2", "--problems", "20", "--quiet", "--no-analyze"]
     assert main(arguments) == 0
     (folder / "sessions" / "no-teaching__001.parquet").unlink()  # as if the run had been cut
@@ -204,7 +205,7 @@ def test_a_live_session_without_a_display_is_refused(capsys, monkeypatch):
     for name in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET", "SDL_VIDEODRIVER"):
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setattr(sys, "platform", "linux")
-    assert main(["live", "protocols/live.toml", "--participant", "P01"]) == 2
+    assert main(["live", str(PROTOCOLS / "live.toml"), "--participant", "P01"]) == 2
     assert "a live session needs a screen the participant can see" in capsys.readouterr().err
 
 

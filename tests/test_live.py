@@ -24,6 +24,7 @@ from study.live.window import CUE
 from study.protocol import parse_protocol
 from study.world import grid_tables, load_map
 from study.world.palette import CELL_COLOURS
+from tests.conftest import PROTOCOLS
 from tests.test_live_devices import SDL, VirtualPad
 from tests.live_support import events_of, key
 
@@ -300,11 +301,11 @@ def test_a_run_that_ended_early_says_how_to_go_on(tmp_path):
 def test_the_shipped_live_protocol_is_for_people_only(tmp_path, capsys):
     from study.protocol import load_protocol
 
-    protocol = load_protocol("protocols/live.toml")
+    protocol = load_protocol(PROTOCOLS / "live.toml")
     assert [c.teaching.timing.value for c in protocol.conditions] == ["pre", "passive",
                                                                       "anytime"]
     assert protocol.live.input.dead_zone == 0.5
-    assert main(["run", "protocols/live.toml", "--out", str(tmp_path), "--quiet",
+    assert main(["run", str(PROTOCOLS / "live.toml"), "--out", str(tmp_path), "--quiet",
                  "--no-analyze", "--problems", "5"]) == 2
     assert "conditions[0] ('pre') is taught by teacher kind 'joystick', a person at the " \
            "controls: run this protocol with 'study live'" in capsys.readouterr().err

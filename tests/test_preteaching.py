@@ -12,6 +12,7 @@ from study.teachers import OracleTeacher, ScriptedTeacher
 from study.teaching import TeacherConfig, TeacherKind, TeachingConfig, Timing, teaching_trial
 from study.session import run_session
 from study.world import Woods, grid_tables
+from tests.conftest import PROTOCOLS
 
 
 def pre(trials: int, **teacher) -> Condition:
@@ -82,7 +83,7 @@ def test_pre_teaching_with_the_oracle_improves_early_steps_to_food():
 
 
 def test_the_table1_protocol_is_the_papers_experiment():
-    protocol = load_protocol("protocols/table1.toml")
+    protocol = load_protocol(PROTOCOLS / "table1.toml")
     assert [c.name for c in protocol.conditions] == ["no-teaching", "pre-5", "pre-10", "pre-20",
                                                     "pre-50"]
     assert [c.teaching.teaching_trials for c in protocol.conditions] == [0, 5, 10, 20, 50]

@@ -11,6 +11,7 @@ from study.errors import ProtocolError
 from study.ics import Selection, XCSConfig
 from study.protocol import dump_protocol, load_protocol, parse_protocol
 from study.world import load_map
+from tests.conftest import PROTOCOLS
 
 GOOD = """\
 name = "demo"
@@ -68,13 +69,13 @@ def test_free_text_with_control_characters_reads_back(tmp_path):
 
 
 def test_the_shipped_protocols_load():
-    baseline = load_protocol("protocols/woods2-xcs.toml")
+    baseline = load_protocol(PROTOCOLS / "woods2-xcs.toml")
     assert (baseline.experiments, baseline.problems) == (10, 5000)
     assert baseline.conditions[0].learner == XCSConfig(N=800, chi=0.8, mu=0.04)
     quickstart = load_protocol("quickstart")
     assert [c.teaching.timing.value for c in quickstart.conditions] == [
         "none", "pre", "passive", "anytime"]
-    timing = load_protocol("protocols/timing.toml")
+    timing = load_protocol(PROTOCOLS / "timing.toml")
     assert len(timing.conditions) == 25 and timing.experiments == 10
     assert {c.teaching.teacher.name for c in timing.conditions[1:]} == {"attentive",
                                                                        "distractible"}
