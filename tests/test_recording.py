@@ -429,7 +429,10 @@ def test_locate_finds_the_first_recorded_session_of_a_run(recorded):
 
 
 def test_export_never_overwrites_the_recording_and_names_a_bad_out(recorded, tmp_path, capsys):
-    _, folder = recorded
+    # a copy of the session: the exports written beside it would otherwise be in the folder
+    # the module's other tests read, for those that happen to run later
+    folder = tmp_path / "recorded"
+    shutil.copytree(recorded[1], folder)
     table = folder / "anytime__000.events.parquet"
     before = table.read_bytes()
     # --out naming the session's own files: refused, nothing written
