@@ -2,8 +2,18 @@
 
 from __future__ import annotations
 
+import os
 import signal
 from pathlib import Path
+
+# pygame, here, has no screen and no sound: SDL's dummy drivers, whatever a developer's own
+# environment says (a setdefault kept an SDL_VIDEODRIVER=x11 of theirs: live tests opened real
+# windows, or failed with 'x11 not available' where there is no X server). Set before any test
+# module imports pygame; the tests that need a driver unset do so themselves (monkeypatch, or
+# the environment they give a command). Virtual joysticks' events reach an unfocused window.
+os.environ["SDL_VIDEODRIVER"] = "dummy"
+os.environ["SDL_AUDIODRIVER"] = "dummy"
+os.environ["SDL_JOYSTICK_ALLOW_BACKGROUND_EVENTS"] = "1"
 
 import numpy as np
 import pytest

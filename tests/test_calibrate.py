@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import shutil
 import time
 import tomllib
@@ -263,8 +262,6 @@ def test_requests_and_attention_during_a_pause_are_left_out():
 def live_paused(tmp_path_factory):
     """A live pre-teaching session at clock speed 4: the person pauses as the robot waits for
     their first move, resumes a second later, then teaches every step."""
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import pygame
 
     from study.live.app import LiveSession, run_live

@@ -3,14 +3,9 @@ leaves, on real pygame (dummy video driver, synthetic keys) and real SimPy."""
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
-os.environ.setdefault("SDL_JOYSTICK_ALLOW_BACKGROUND_EVENTS", "1")
-
 import collections
 import json
+import os
 import signal
 import subprocess
 import sys
