@@ -19,7 +19,7 @@ from study.protocol import parse_protocol
 from study.world import grid_tables, load_map
 from study.world.palette import CELL_COLOURS
 from tests.conftest import PROTOCOLS
-from tests.test_live_devices import SDL, VirtualPad
+from tests.test_live_devices import VirtualPad, need_virtual_pads
 from tests.live_support import events_of, key
 
 PROTOCOL = """\
@@ -119,8 +119,7 @@ class Participant:
 
 @pytest.fixture(scope="module")
 def live_run(tmp_path_factory):
-    if SDL is None:
-        pytest.skip("pygame-ce's own SDL2 library was not found: no virtual joysticks")
+    need_virtual_pads()
     out = tmp_path_factory.mktemp("live")
     protocol = parse_protocol(PROTOCOL, source="live-test")
     pygame.init()

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import collections
 import ctypes
-import glob
 import json
+import os
+import re
 from pathlib import Path
 
 import pygame
@@ -21,13 +22,42 @@ from tests.live_support import events_of, in_session, key, post_quit
 HAT_BITS = {0: 1, 1: 3, 2: 2, 3: 6, 4: 4, 5: 12, 6: 8, 7: 9}
 
 
+#: Set (to anything but 0) to skip the tests that need virtual joysticks, for a pygame whose
+#: SDL cannot make them; without it, not finding pygame's SDL fails those tests.
+NO_PADS = "STUDY_SKIP_VIRTUAL_JOYSTICKS"
+#: an SDL2 library file, whatever the suffix a wheel gave it (not SDL2_image and the like)
+_SDL2_FILE = re.compile(r"/libSDL2-2[.-][^/]*\.so[^/]*$")
+
+
+def _loaded_sdl() -> tuple[str | None, str]:
+    """The file of the SDL2 library this process loaded with pygame, or None and why not.
+
+    Virtual joysticks are pygame's devices only when they are made through the copy of SDL
+    that pygame runs on: a wheel bundles its own (pygame_ce.libs/libSDL2-2-<hash>...), a pygame
+    built from source links the system's, and any other libSDL2 (one that
+    ctypes.util.find_library finds, say) keeps devices pygame never sees. The files mapped into
+    the process name the one loaded, wherever it came from."""
+    try:
+        maps = Path("/proc/self/maps").read_text()
+    except OSError as exc:
+        return None, f"the libraries this process loaded cannot be read ({exc})"
+    found = sorted({line.split(maxsplit=5)[5] for line in maps.splitlines()
+                    if _SDL2_FILE.search(line)})
+    if len(found) != 1:
+        return None, (f"expected one SDL2 library loaded with pygame {pygame.version.ver}, found "
+                      f"{len(found)}{': ' + ', '.join(found) if found else ''}")
+    return found[0], ""
+
+
 def _sdl():
-    """The SDL2 library that pygame loaded (its virtual joysticks are pygame's devices)."""
-    libs = Path(pygame.__file__).parent.parent / "pygame_ce.libs"
-    found = sorted(glob.glob(str(libs / "libSDL2-2*.so*")))
-    if not found:
-        return None
-    lib = ctypes.CDLL(found[0])
+    """The SDL2 library that pygame loaded, with the virtual joystick API's signatures (its
+    virtual joysticks are pygame's devices); None and why not, when it cannot be had."""
+    path, why = _loaded_sdl()
+    if path is None:
+        return None, why
+    lib = ctypes.CDLL(path)  # (the library already loaded: the same copy, not a second one)
+    if not hasattr(lib, "SDL_JoystickAttachVirtual"):
+        return None, f"{path} has no virtual joysticks (SDL 2.0.14 or later has them)"
     lib.SDL_JoystickAttachVirtual.argtypes = [ctypes.c_int] * 4
     lib.SDL_JoystickAttachVirtual.restype = ctypes.c_int
     lib.SDL_JoystickDetachVirtual.argtypes = [ctypes.c_int]
@@ -39,10 +69,21 @@ def _sdl():
     lib.SDL_JoystickSetVirtualHat.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint8]
     lib.SDL_JoystickSetVirtualHat.restype = ctypes.c_int
     lib.SDL_NumJoysticks.restype = ctypes.c_int
-    return lib
+    return lib, ""
 
 
-SDL = _sdl()
+SDL, _NO_SDL = _sdl()
+
+
+def need_virtual_pads() -> None:
+    """Fail the test (skip it with STUDY_SKIP_VIRTUAL_JOYSTICKS=1) if pygame's SDL was not
+    found: a silent skip hid that the joystick tests had not run."""
+    if SDL is not None:
+        return
+    if os.environ.get(NO_PADS, "") not in ("", "0"):
+        pytest.skip(f"{NO_PADS} is set: no virtual joysticks ({_NO_SDL})")
+    pytest.fail(f"no virtual joysticks: pygame's SDL2 library was not found: {_NO_SDL} "
+                f"({NO_PADS}=1 skips the tests that need them)", pytrace=False)
 
 
 class VirtualPad:
@@ -83,8 +124,7 @@ class VirtualPad:
 @pytest.fixture
 def pads():
     """Virtual pads to plug in; every one is unplugged at the end (they outlive run_live)."""
-    if SDL is None:
-        pytest.skip("pygame-ce's own SDL2 library was not found: no virtual joysticks")
+    need_virtual_pads()
     pygame.init()
     plugged: list[VirtualPad] = []
 
