@@ -26,6 +26,7 @@ from study.recording import read_events
 from study.session import RecordingPlan, build_session
 from study.teachers.joystick import JoystickTeacher
 from study.world import grid_tables, load_map
+from tests.conftest import PROTOCOLS
 from tests.live_support import events_of, in_session, key, post_quit
 
 KEYS = (pygame.K_w, pygame.K_e, pygame.K_d, pygame.K_c, pygame.K_x, pygame.K_z, pygame.K_a,
@@ -653,7 +654,7 @@ def test_a_clock_speed_with_no_real_time_is_refused_before_any_session(tmp_path,
     # and left a session folder saying "running" for ever)
     from study.cli import main
 
-    live = Path(__file__).parent.parent / "protocols" / "live.toml"
+    live = PROTOCOLS / "live.toml"
     assert main(["live", str(live), "--participant", "P01", "--out", str(tmp_path),
                  "--speed", speed]) == 2
     assert capsys.readouterr().err == (f"study: error: --speed: expected a finite number > 0, "
