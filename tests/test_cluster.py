@@ -130,15 +130,16 @@ def test_a_worker_killed_mid_sweep_still_gives_the_whole_result(cluster, tmp_pat
     expected = run_protocol(protocol, out=tmp_path / "ref", progress=False).folder
     folder = tmp_path / "killed"
     with Client(cluster) as client:
-        before = client.run(os.getpid)
-        victim = sorted(before.values())[0]
+        address, victim = sorted(client.run(os.getpid).items())[0]
         killed_when: list[int] = []
 
         def kill_after_the_first_session() -> None:
+            # (once a session has landed, and while the scheduler says the victim is running
+            # sessions of the sweep: a kill of an idle worker would show nothing)
             sessions = folder / "sessions"
             while not killed_when:
                 landed = len(list(sessions.glob("*__0??.parquet"))) if sessions.is_dir() else 0
-                if landed >= 1:
+                if landed >= 1 and client.processing([address]).get(address):
                     os.kill(victim, signal.SIGKILL)
                     killed_when.append(landed)
                 time.sleep(0.005)
@@ -147,7 +148,7 @@ def test_a_worker_killed_mid_sweep_still_gives_the_whole_result(cluster, tmp_pat
         killer.start()
         result = run_protocol(protocol, run_dir=folder, cluster=cluster, progress=False)
         killer.join(timeout=5)
-        # the kill came while sessions were still to run (so the victim had one in hand) ...
+        # the kill came while the victim had sessions in hand ...
         assert killed_when and killed_when[0] < 12
         # ... and the nanny replaced the worker
         client.wait_for_workers(2, timeout=60)
