@@ -352,6 +352,21 @@ def test_add_classifier_refuses_duplicates_and_more_than_n_macroclassifiers():
         learner.add_classifier("0###", 0)
 
 
+def test_an_evaluation_problem_covers_nothing_where_no_rule_matches(woods2):
+    # (the test below cannot see covering in evaluation: by its problem 50 every state of
+    # Woods2 is covered already; an empty population is covered at every step if it may be)
+    from study.session import play_problem, run_problem_fast
+    from study.world import Woods
+
+    for run in (play_problem, run_problem_fast):  # the step API and the compiled problem
+        learner = XCS(XCSConfig(), seed=8)
+        world = Woods(woods2, rng=np.random.default_rng(8))
+        outcome = run(world, learner, Mode.EVALUATE, world.draw_start())
+        assert (outcome.steps, outcome.food) == (world.max_steps, False), run.__name__
+        assert (learner.macro_size, learner.micro_size) == (0, 0), run.__name__
+        assert learner.stats().covered == 0
+
+
 def test_evaluation_problems_do_not_change_later_learning(woods2):
     from study.session import problem_mode, run_problem_fast
     from study.world import Woods
