@@ -129,14 +129,15 @@ def _fmt(value: float, digits: int = 2) -> str:
         f"{value:.{digits}f}"
 
 
-def _curve_lines(curve: pd.DataFrame) -> list[str]:
-    """The learning-curve section: one table for steps to food, one for system error."""
+def _curve_lines(curve: pd.DataFrame, experiments: int) -> list[str]:
+    """The learning-curve section: one table for steps to food, one for system error (a
+    checkpoint only some of the ``experiments`` reached says how many did)."""
     checkpoints = sorted(curve["exploit_problems"].unique())
     lines = ["## Learning curve", "",
              f"Moving average over {WINDOW} exploit problems per experiment, at the exploit "
              f"problem each column names (the window ends there), then the mean over "
-             f"experiments with the standard deviation across experiments in brackets. "
-             f"Table: `curve.csv`.", ""]
+             f"experiments with the standard deviation across experiments in brackets (and "
+             f"how many reached a checkpoint, where not all did). Table: `curve.csv`.", ""]
     cells = curve.set_index(["condition", "exploit_problems"])
     for title, column, digits in (("steps to food", "steps", 2),
                                   ("system error", "system_error", 3)):
@@ -150,8 +151,11 @@ def _curve_lines(curve: pd.DataFrame) -> list[str]:
                     continue
                 at = cells.loc[(condition, checkpoint)]
                 sd = at[f"{column}_sd"]
+                spread = [] if math.isnan(sd) else [_fmt(sd, digits)]
+                if at["experiments"] < experiments:
+                    spread.append(f"{int(at['experiments'])} of {experiments}")
                 row.append(_fmt(at[f"{column}_mean"], digits)
-                           + ("" if math.isnan(sd) else f" ({_fmt(sd, digits)})"))
+                           + (f" ({'; '.join(spread)})" if spread else ""))
             lines.append(f"| {condition} | " + " | ".join(row) + " |")
         lines += [""]
     return lines
@@ -173,7 +177,7 @@ def _markdown(run: Run, summary: pd.DataFrame, curve: pd.DataFrame, early: list[
         lines += ["", "Note: " + "; ".join(notes) + "."]
     lines += ["", "## Summary", "", format_summary(summary), ""]
     if not curve.empty:
-        lines += _curve_lines(curve)
+        lines += _curve_lines(curve, run.protocol.experiments)
     lines += ["## Early performance (first 50 exploit problems)", "",
               "| condition | teaching trials | steps to food | 95% CI ± | no teaching / this | "
               "p (better than no teaching) |", "|---|---:|---:|---:|---:|---:|"]

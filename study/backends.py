@@ -310,7 +310,8 @@ def _check_workers(client, asked: str) -> None:
         # and the scheduler passes its error on as a plain Exception with the error's repr
         # (an ImportError only where the client spoke to the worker itself).
         text = str(exc)
-        if isinstance(exc, ImportError) or "ImportError" in text or "ModuleNotFound" in text:
+        if isinstance(exc, ImportError) or text.startswith(("ImportError(",
+                                                            "ModuleNotFoundError(")):
             raise StudyError(f"{asked}: the Dask workers cannot import the study "
                              f"package ({text}); install ics-study where the workers run (see "
                              f"'Running on a cluster' in the README)") from None

@@ -49,7 +49,6 @@ taught moves, or keep their defaults and say so.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,7 +60,7 @@ from scipy import optimize, stats
 from study.errors import ProtocolError, StudyError
 from study.load_model import log_end
 from study.protocol import Condition
-from study.recording.files import locate
+from study.recording.files import live_session_record, locate
 from study.recording.table import TABLE_SUFFIX, read_events
 from study.sweep import stored_protocol
 from study.teachers.human import DwellModel, HumanFactors, ReactionModel
@@ -486,16 +485,10 @@ def clock_speed(events_path: Path, events: pd.DataFrame) -> float:
     """The clock speed a session ran at: 1 for a simulated session (no wall clock); for a live
     one, what its ``session.json`` says, or else the rate of its session clock against its
     wall clock over the person's part (the rest runs unpaced)."""
-    record = events_path.parent / "session.json"
-    if record.is_file():
-        try:
-            said = json.loads(record.read_text())
-        except (OSError, ValueError):
-            said = None
-        # (a damaged or hand-made file that says no speed: the clocks tell, as without one)
-        speed = said.get("speed") if isinstance(said, dict) else None
-        if isinstance(speed, (int, float)):
-            return float(speed)
+    # (a damaged or hand-made file that says no speed: the clocks tell, as without one)
+    speed = (live_session_record(events_path.parent) or {}).get("speed")
+    if isinstance(speed, (int, float)):
+        return float(speed)
     stamped = events[events["wall_time"].notna()]
     gone = events.loc[events["kind"] == "teacher_gone", "sim_time"]
     if len(gone):

@@ -353,7 +353,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from study.recording.files import export_events, is_stream, locate, session_status
+    from study.atomic import is_stream
+    from study.recording.files import export_events, locate, session_status
 
     files = locate(_newest(args.session), args.name)
     # written to a stream (--out /dev/stdout, a pipe): what is said goes beside it, to stderr
@@ -425,26 +426,32 @@ def live_ended_early(protocol: str, participant: str, from_part: int, parts: int
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from study.atomic import is_stream, out_file, replace_atomically
     from study.calibrate import calibrate
     from study.recording.files import holds_a_record
-    from study.results import replace_atomically
 
     out = args.out
     # (all said before the fit, not after)
-    if out.is_dir() or not out.parent.is_dir():
-        raise StudyError(f"--out {out}: expected a file in an existing folder, found "
-                         f"{'a folder' if out.is_dir() else f'no folder {out.parent}'}")
+    try:
+        target = out_file(out)
+    except ValueError as exc:
+        raise StudyError(f"--out {out}: {exc}") from None
     if holds_a_record(out):
         raise StudyError(f"--out {out}: that file holds what was recorded; expected a new "
                          f"file (nothing was written)")
-    if out.exists() and not args.force:
+    if out.exists() and not is_stream(out) and not args.force:
         # (an earlier fit there, another participant's, say: kept unless asked)
         raise StudyError(f"--out {out}: expected a new file, found one there already (nothing "
                          f"was written; --force writes over it)")
     result = calibrate(args.sessions)
     print(result.report())
     text = result.toml(args.name)
-    replace_atomically(out.resolve(), lambda temporary: temporary.write_text(text))
+    if is_stream(target):  # (/dev/stdout, a pipe: written through, never replaced)
+        with open(target, "w", encoding="utf-8") as stream:
+            stream.write(text)
+    else:
+        replace_atomically(target, lambda temporary: temporary.write_text(text),
+                           make_folder=False)
     print(f"\nteacher configuration: {args.out} (use it as [teachers.{args.name}] file = "
           f"\"{args.out}\")")
     return 0

@@ -35,14 +35,14 @@ Moving averages are an analysis step; the table holds raw values only.
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+from study.atomic import replace_atomically
 
 PROBLEM_SCHEMA = pa.schema(
     [
@@ -89,33 +89,10 @@ def to_table(frame: pd.DataFrame, schema: pa.Schema = PROBLEM_SCHEMA) -> pa.Tabl
 
 
 def write_atomic(table: pa.Table, path: Path) -> None:
-    """Write a Parquet file so that it is either complete or absent (temp file, then rename)."""
+    """Write a Parquet file so that it is either complete or absent (temp file, then rename:
+    :func:`study.atomic.replace_atomically`)."""
     replace_atomically(path, lambda temporary: pq.write_table(table, temporary,
                                                                compression="zstd"))
-
-
-def write_bytes_atomic(path: Path, content: bytes) -> None:
-    """Write a file's bytes so that it is either complete or absent, as :func:`write_atomic`."""
-    replace_atomically(path, lambda temporary: temporary.write_bytes(content))
-
-
-def replace_atomically(path: Path, write: Callable[[Path], object]) -> None:
-    """Make ``path`` with ``write(temporary)``, then rename the temporary into place: the
-    file is either complete or absent, and what was at ``path`` is replaced, never written
-    into (another name of that file, a hard link, keeps its content)."""
-    # The hidden temporary is what a run folder's clean-up removes after a kill; the folder is
-    # made here, as the first file to land may be one that no session has written beside.
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        write(temporary)
-        os.replace(temporary, path)
-    except BaseException as error:
-        temporary.unlink(missing_ok=True)
-        if isinstance(error, OSError) and error.filename == str(temporary):
-            # (the file asked for is what the reader knows of, not its hidden temporary)
-            raise OSError(error.errno, error.strerror, str(path)) from error
-        raise
 
 
 def read_table(path: Path) -> pd.DataFrame:

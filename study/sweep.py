@@ -48,6 +48,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
+from study.atomic import replace_atomically, write_bytes_atomic
 from study.backends import Backend, BackendSpec, open_backend
 from study.display import missing_display
 from study.errors import (MapError, ProtocolError, RunFolderError, StudyError,
@@ -61,7 +62,6 @@ from study.results import (
     summarize,
     to_table,
     write_atomic,
-    write_bytes_atomic,
 )
 from study.session import RecordingPlan, run_session, session_name
 from study.world import builtin_maps, grid_tables, load_map
@@ -185,7 +185,7 @@ def readable(folder: Path, name: str) -> bool:
         path = session_file(folder, name, table)
         try:
             pq.read_metadata(path)
-        except PermissionError as exc:  # (pyarrow's own words name no file: said plainly)
+        except PermissionError as exc:  # (pyarrow's carries no filename: the path is given)
             raise PermissionError(exc.errno, os.strerror(exc.errno or errno.EACCES),
                                   str(path)) from None
         except (OSError, pa.ArrowException):
@@ -775,22 +775,27 @@ def read_record(folder: Path) -> dict:
         else:
             wrong = [key for key, kinds in _RECORD_KEYS.items()
                      if key in record and not isinstance(record[key], kinds)]
+            # (what status and a resume read inside them: each failure's session, seed and
+            # error; the digests, by file)
             failures = record.get("failures", [])
-            if not wrong and not (isinstance(failures, list)
-                                  and all(isinstance(f, dict) for f in failures)):
-                wrong = ["failures"]
+            if "failures" not in wrong and not all(
+                    isinstance(f, dict) and {"session", "seed", "error"} <= f.keys()
+                    for f in failures):
+                wrong.append("failures")
+            wrong += [key for key in ("maps", "replayed") if key not in wrong and not all(
+                isinstance(v, str) for v in record.get(key, {}).values())]
             if not wrong:
                 return record
             found = ", ".join(f"'{key}' = {json.dumps(record[key])[:40]}" for key in wrong)
     raise RunFolderError(f"{path}: expected the record study run keeps (a JSON object: status, "
                          f"failures, the maps' digests, ...), found {found}; put back the "
-                         f"file the run wrote, or run into a new folder")
+                         f"file the run wrote (a resume, study status and analyze read it), or "
+                         f"run the protocol into a new folder")
 
 
 def _write_record(folder: Path, record: dict) -> None:
-    temporary = folder / ".run.json.tmp"
-    temporary.write_text(json.dumps(record, indent=2) + "\n")
-    temporary.replace(folder / "run.json")
+    text = json.dumps(record, indent=2) + "\n"
+    replace_atomically(folder / "run.json", lambda temporary: temporary.write_text(text))
 
 
 @dataclass(frozen=True)

@@ -156,6 +156,19 @@ def test_the_learning_curve_is_the_moving_average_at_each_checkpoint(run_folder,
     assert first["steps_mean"].to_dict() == pytest.approx(early["mean"].to_dict())
 
 
+def test_a_checkpoint_not_every_experiment_reached_says_how_many_did():
+    # (a run cut short: its means are of fewer experiments than the others')
+    from analysis.report import _curve_lines
+
+    curve = pd.DataFrame({"condition": ["a", "a"], "exploit_problems": [50, 100],
+                          "experiments": [3, 2], "steps_mean": [4.0, 2.5],
+                          "steps_sd": [1.0, 0.5], "system_error_mean": [0.1, 0.05],
+                          "system_error_sd": [0.01, float("nan")]})
+    lines = _curve_lines(curve, experiments=3)
+    assert "| a | 4.00 (1.00) | 2.50 (0.50; 2 of 3) |" in lines
+    assert "| a | 0.100 (0.010) | 0.050 (2 of 3) |" in lines
+
+
 def test_the_claims_table_gives_a_verdict_for_each_claim(analysed):
     result = analysed
     claims = pd.read_csv(result.folder / "claims.csv")
@@ -534,7 +547,6 @@ def test_a_timing_run_without_no_teaching_has_no_default_target(timing_run, tmp_
 def test_a_run_is_analysed_with_the_map_it_ran_on(tmp_path):
     from importlib import resources
 
-    from analysis.runs import Run, load_run
     from study.errors import RunFolderError
     from study.protocol import WorldConfig
 

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import shutil
+import threading
 import time
 import tomllib
 
@@ -343,18 +345,26 @@ def test_the_calibrated_teacher_is_used_by_a_simulated_protocol(generated, tmp_p
     (["--name", "bad name"], "argument --name: expected letters, digits, '_' or '-', found 'bad "
                              "name'"),
     (["--name", "a.b"], "argument --name: expected letters, digits"),  # would nest the table
-    (["--out", "{tmp}/no-such/t.toml"], "expected a file in an existing folder, found no folder"),
-    (["--out", "{tmp}"], "expected a file in an existing folder, found a folder"),
+    (["--out", "{tmp}/no-such/t.toml"], "expected an existing folder to write into, found no "
+                                         "{tmp}/no-such"),
+    (["--out", "{tmp}/dangling.toml"], "expected an existing folder to write into, found no "
+                                       "{tmp}/made/by/calibrate (where the link {tmp}/dangling.toml "
+                                       "points)"),
+    (["--out", "{tmp}/loop.toml"], "expected a file to write, found a loop of links"),
+    (["--out", "{tmp}"], "expected a file to write, found a folder"),
 ])
 def test_calibrate_refuses_a_name_or_out_it_cannot_write(tmp_path, capsys, extra, fragment):
     # refused before any fitting (the sessions need not even be there)
+    (tmp_path / "dangling.toml").symlink_to(tmp_path / "made" / "by" / "calibrate" / "t.toml")
+    (tmp_path / "loop.toml").symlink_to(tmp_path / "loop.toml")
     argv = ["calibrate", str(tmp_path / "sessions"), *[a.format(tmp=tmp_path) for a in extra]]
     try:
         code = main(argv)
     except SystemExit as exit_:  # argparse's refusals
         code = exit_.code
     assert code == 2
-    assert fragment in capsys.readouterr().err
+    assert fragment.format(tmp=tmp_path) in capsys.readouterr().err
+    assert not (tmp_path / "made").exists()
 
 
 def test_calibrate_keeps_an_earlier_file_and_never_writes_over_a_record(generated, tmp_path,
@@ -380,11 +390,22 @@ def test_calibrate_keeps_an_earlier_file_and_never_writes_over_a_record(generate
     # file keeps what it held.
     kept = tmp_path / "kept.toml"
     kept.hardlink_to(earlier)
+    earlier.chmod(0o600)  # (and it keeps its permissions)
     assert main(["calibrate", str(generated), "--out", str(earlier), "--force"]) == 0
     assert "[teachers.calibrated]" in earlier.read_text()
     assert kept.read_text() == "# P01\n"
+    assert earlier.stat().st_mode & 0o777 == 0o600
+    # A stream (a pipe, /dev/stdout) is written through, not replaced by a file (it was)
+    pipe = tmp_path / "pipe"
+    os.mkfifo(pipe)
+    read: list[str] = []
+    reader = threading.Thread(target=lambda: read.append(pipe.read_text()), daemon=True)
+    reader.start()
+    assert main(["calibrate", str(generated), "--out", str(pipe)]) == 0
+    reader.join(timeout=10)
+    assert read and "[teachers.calibrated]" in read[0] and pipe.is_fifo()
     assert sorted(path.name for path in tmp_path.iterdir()) == ["kept.toml", "link.toml",
-                                                                "p01.toml"]
+                                                                "p01.toml", "pipe"]
 
 
 def test_calibration_refuses_too_little_data(tmp_path, capsys):

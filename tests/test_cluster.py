@@ -137,7 +137,8 @@ def test_a_worker_killed_mid_sweep_still_gives_the_whole_result(cluster, tmp_pat
             # (once a session has landed, and while the scheduler says the victim is running
             # sessions of the sweep: a kill of an idle worker would show nothing)
             sessions = folder / "sessions"
-            while not killed_when:
+            deadline = time.monotonic() + 120  # (no kill then: the test fails, not hangs)
+            while not killed_when and time.monotonic() < deadline:
                 landed = len(list(sessions.glob("*__0??.parquet"))) if sessions.is_dir() else 0
                 if landed >= 1 and client.processing([address]).get(address):
                     os.kill(victim, signal.SIGKILL)

@@ -158,14 +158,17 @@ def test_a_session_whose_worker_dies_every_time_is_reported_as_failed(tmp_path):
     protocol = small_protocol(experiments=1, problems=100_000, conditions=(Condition(name="a"),))
     folder = tmp_path / "run"
     done, killed = threading.Event(), []
+    # (children that are not the sweep's, left by an earlier test, are left alone)
+    earlier = set(multiprocessing.active_children())
+    deadline = time.monotonic() + 120  # (then the session is let run, and the test fails)
 
     def kill_every_worker() -> None:
         # (each within some 10 ms of its start: long before it could finish the session)
-        while not done.is_set():
+        while not done.is_set() and time.monotonic() < deadline:
             for child in multiprocessing.active_children():
-                if child.pid and child.pid not in killed:
+                if child not in earlier and child not in killed and child.pid:
                     os.kill(child.pid, signal.SIGKILL)
-                    killed.append(child.pid)
+                    killed.append(child)
             time.sleep(0.01)
 
     killer = threading.Thread(target=kill_every_worker, daemon=True)
@@ -335,6 +338,8 @@ def test_a_resume_refuses_a_map_file_that_changed(tmp_path):
     ('{"status": ', r"found a damaged file \(Expecting value: line 1 column 12"),
     ("[]", "found a JSON list"),
     ('{"status": 5, "failures": "none"}', "found 'status' = 5, 'failures' = \"none\""),
+    ('{"failures": [{"session": "x"}]}', "found 'failures' = \\[\\{\"session\": \"x\"\\}\\]"),
+    ('{"maps": {"woods.txt": 5}}', "found 'maps' = \\{\"woods.txt\": 5\\}"),
 ])
 def test_a_damaged_run_record_is_named_and_kept(tmp_path, capsys, content, found):
     # A resume that took a damaged run.json for none would forget what the maps were when the
@@ -368,10 +373,12 @@ def test_a_table_that_may_not_be_read_is_named_not_run_again(tmp_path):
     prefix = []
     if os.geteuid() == 0:
         setpriv = shutil.which("setpriv")
-        if setpriv is None:
-            pytest.skip("running as root, and no setpriv to run the command without root's "
-                        "reading of any file")
-        prefix = [setpriv, "--bounding-set=-dac_override,-dac_read_search"]
+        prefix = [setpriv or "setpriv", "--bounding-set=-dac_override,-dac_read_search"]
+        # (where setpriv is missing or may not drop root's powers, root reads the file)
+        if setpriv is None or subprocess.run([*prefix, "cat", str(table)],
+                                             capture_output=True).returncode == 0:
+            pytest.skip("running as root, with no setpriv that takes root's reading of any "
+                        "file away")
     study = [*prefix, sys.executable, "-m", "study"]
     for command in (["status", str(folder)],
                     ["run", str(folder / "protocol.toml"), "--run-dir", str(folder)]):

@@ -26,7 +26,7 @@ import pyarrow.compute as pc
 
 from study.display import missing_display
 from study.errors import RunFolderError
-from study.results import replace_atomically
+from study.atomic import is_stream, out_file, replace_atomically
 from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, read_events
 
 RRD_MAGIC = b"RRF2"
@@ -210,14 +210,20 @@ def _is_an_export(path: Path, fmt: str, columns: list[str], default: bool = Fals
         return False
 
 
-def live_session_status(folder: Path) -> str | None:
-    """A live session's status, as its ``session.json`` says (None: none to read, or a file
-    that holds no status)."""
+def live_session_record(folder: Path) -> dict | None:
+    """A live session's ``session.json`` (None: none to read, or a damaged one - what it
+    would say is then told otherwise, from the events)."""
     try:
         record = json.loads((folder / "session.json").read_text())
     except (OSError, ValueError):
         return None
-    status = record.get("status") if isinstance(record, dict) else None
+    return record if isinstance(record, dict) else None
+
+
+def live_session_status(folder: Path) -> str | None:
+    """A live session's status, as its ``session.json`` says (None: none to read, or a file
+    that holds no status)."""
+    status = (live_session_record(folder) or {}).get("status")
     return status if isinstance(status, str) else None
 
 
@@ -381,27 +387,22 @@ def _overwrites_a_record(files: SessionFiles, target: Path) -> bool:
     or a file of this session (``NAME.*``), export's own default outputs excepted."""
     if holds_a_record(target):
         return True
-    if not target.is_file():
-        return False
-    target = target.resolve()
-    if target.name.endswith(tuple(_EXPORT_SUFFIXES.values())):
+    if not target.is_file() or target.name.endswith(tuple(_EXPORT_SUFFIXES.values())):
         return False
     folder = next(path.parent for path in (files.events, files.rrd) if path is not None)
+    target = target.resolve()
     return target.parent == folder.resolve() and target.name.startswith(f"{files.name}.")
 
 
 def _is_run_folder(folder: Path) -> bool:
-    return (folder / "protocol.toml").is_file()
+    """A run folder of study run or a live session's folder (a folder of one's own protocol
+    files is neither): its protocol.toml, and its record or sessions beside it."""
+    return (folder / "protocol.toml").is_file() and any(
+        (folder / name).exists() for name in ("run.json", "session.json", "sessions"))
 
 
 #: the file name ending of each export format
 _FORMAT_SUFFIXES = {"csv": ".csv", "parquet": ".parquet"}
-
-
-def is_stream(path: Path) -> bool:
-    """Whether ``path`` is something written through rather than a file: a device or a pipe
-    (``/dev/stdout``, a named pipe)."""
-    return path.exists() and not path.is_file() and not path.is_dir()
 
 
 def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None = None, *,
@@ -421,11 +422,10 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
         fmt = "parquet" if out is not None and out.suffix.lower() == ".parquet" else "csv"
     default_target = files.events.with_name(files.name + _EXPORT_SUFFIXES[fmt])
     target = out or default_target
-    if target.is_dir():
-        raise RunFolderError(f"--out {target}: expected a file to write, found a folder")
-    if not target.parent.is_dir():
-        raise RunFolderError(f"--out {target}: expected an existing folder to write into, "
-                             f"found no {target.parent}")
+    try:
+        written = out_file(target)
+    except ValueError as exc:
+        raise RunFolderError(f"--out {target}: {exc}") from None
     if _overwrites_a_record(files, target):
         raise RunFolderError(f"--out {target}: that file holds what was recorded; expected a "
                              f"new file or an earlier export (nothing was written)")
@@ -462,5 +462,5 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
         # A new file renamed into place rather than a file written over: a name that is a
         # hard link to a recorded file leaves the recording as it was (and a cut-short export
         # leaves no half file). A symbolic link's own target is what is replaced.
-        replace_atomically(target.resolve(), write)
+        replace_atomically(written, write, make_folder=False)
     return target
