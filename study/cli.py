@@ -426,7 +426,7 @@ def live_ended_early(protocol: str, participant: str, from_part: int, parts: int
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from study.atomic import is_stream, out_file, replace_atomically
+    from study.atomic import is_stream, opened_stream, out_file, replace_atomically
     from study.calibrate import calibrate
     from study.recording.files import holds_a_record
 
@@ -443,15 +443,19 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         # (an earlier fit there, another participant's, say: kept unless asked)
         raise StudyError(f"--out {out}: expected a new file, found one there already (nothing "
                          f"was written; --force writes over it)")
+    streamed = is_stream(target)
+    # (written to a stream - /dev/stdout, a pipe - the teacher file goes there alone, and what
+    # the command says to stderr, as export does)
+    said = sys.stderr if streamed else sys.stdout
     result = calibrate(args.sessions)
-    print(result.report())
+    print(result.report(), file=said)
     text = result.toml(args.name)
-    if is_stream(target):  # (/dev/stdout, a pipe: written through, never replaced)
-        with open(target, "w", encoding="utf-8") as stream:
-            stream.write(text)
-    else:
-        replace_atomically(target, lambda temporary: temporary.write_text(text),
-                           make_folder=False)
+    if streamed:
+        with opened_stream(target) as stream:
+            stream.write(text.encode())
+        print(f"\nteacher configuration: written to {args.out}", file=said)
+        return 0
+    replace_atomically(target, lambda temporary: temporary.write_text(text), make_folder=False)
     print(f"\nteacher configuration: {args.out} (use it as [teachers.{args.name}] file = "
           f"\"{args.out}\")")
     return 0

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 from pathlib import Path
 
 # pygame, here, has no screen and no sound: SDL's dummy drivers, whatever a developer's own
@@ -24,6 +26,18 @@ from study.world import Woods, load_map
 #: The protocols shipped with the project, found from this file (not from the folder pytest was
 #: started in, which need not be the checkout).
 PROTOCOLS = Path(__file__).resolve().parent.parent / "protocols"
+
+
+def study_appending_to(log: Path, *arguments: str) -> tuple[subprocess.CompletedProcess, str]:
+    """Run ``study ARGUMENTS`` with its stdout appended to ``log``, which holds a line of its
+    own first (``--out /dev/stdout`` is then that file); return the command and what it added."""
+    log.write_text("earlier line\n")
+    with open(log, "a") as appended:
+        done = subprocess.run([sys.executable, "-m", "study", *arguments], stdout=appended,
+                              stderr=subprocess.PIPE, text=True, timeout=300)
+    first, added = log.read_text().split("\n", 1)
+    assert first == "earlier line"  # (neither replaced nor truncated)
+    return done, added
 
 
 def pytest_configure(config):

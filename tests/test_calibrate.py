@@ -33,6 +33,7 @@ from study.sweep import run_protocol
 from study.teachers import HumanFactors
 from study.teachers.human import ReactionModel
 from study.teaching import CueKind, TeacherConfig, TeacherKind, TeachingConfig, Timing, Trigger
+from tests.conftest import study_appending_to
 
 TRUE = HumanFactors(rt_median_s=0.8, rt_log_sd=0.25, lapse_rate=0.1, vigilance_drop=0.0,
                     watch_mean_s=40.0, away_mean_s=15.0, move_error_rate=0.0)
@@ -406,6 +407,17 @@ def test_calibrate_keeps_an_earlier_file_and_never_writes_over_a_record(generate
     assert read and "[teachers.calibrated]" in read[0] and pipe.is_fifo()
     assert sorted(path.name for path in tmp_path.iterdir()) == ["kept.toml", "link.toml",
                                                                 "p01.toml", "pipe"]
+
+
+def test_calibrate_to_stdout_sent_to_a_file_adds_the_teacher_file_to_it(generated, tmp_path):
+    # (/dev/stdout is then that file: it was replaced by a new one with --force, and without
+    # refused as one already there; the report goes to stderr, the teacher file alone to stdout)
+    done, added = study_appending_to(tmp_path / "notes.txt", "calibrate", str(generated),
+                                     "--out", "/dev/stdout")
+    assert done.returncode == 0, done.stderr
+    assert tomllib.loads(added)["teachers"]["calibrated"]["kind"] == "human"
+    assert "reaction time" in done.stderr
+    assert done.stderr.endswith("teacher configuration: written to /dev/stdout\n")
 
 
 def test_calibration_refuses_too_little_data(tmp_path, capsys):

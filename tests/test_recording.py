@@ -32,6 +32,7 @@ from study.recording.table import in_order
 from study.session import RecordingPlan, build_session, run_session
 from study.teachers import HumanFactors
 from study.teaching import TeacherConfig, TeacherKind, TeachingConfig, Timing
+from tests.conftest import study_appending_to
 
 PERSON = TeacherConfig(kind=TeacherKind.HUMAN, human=HumanFactors())
 
@@ -484,6 +485,12 @@ def test_export_never_overwrites_the_recording_and_names_a_bad_out(recorded, tmp
     mine.write_text("precious,data\n")
     assert main(["export", str(folder), "--out", str(pointer), "--force"]) == 0
     assert pointer.is_symlink() and mine.read_text().startswith("session,")
+    # /dev/stdout sent to a file (appended to) is written through, not replaced or truncated
+    done, added = study_appending_to(tmp_path / "log.csv", "export", str(folder), "--out",
+                                     "/dev/stdout")
+    assert done.returncode == 0, done.stderr
+    assert added.startswith("session,seq,")
+    assert "wrote /dev/stdout" in done.stderr
     # an export made before exports were marked is taken for one at its default name only
     default = folder / "anytime__000.export.parquet"
     pa.parquet.write_table(pa.parquet.read_table(default).replace_schema_metadata({}), default)

@@ -26,7 +26,7 @@ import pyarrow.compute as pc
 
 from study.display import missing_display
 from study.errors import RunFolderError
-from study.atomic import is_stream, out_file, replace_atomically
+from study.atomic import is_stream, opened_stream, out_file, replace_atomically
 from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, read_events
 
 RRD_MAGIC = b"RRF2"
@@ -396,9 +396,19 @@ def _overwrites_a_record(files: SessionFiles, target: Path) -> bool:
 
 def _is_run_folder(folder: Path) -> bool:
     """A run folder of study run or a live session's folder (a folder of one's own protocol
-    files is neither): its protocol.toml, and its record or sessions beside it."""
-    return (folder / "protocol.toml").is_file() and any(
-        (folder / name).exists() for name in ("run.json", "session.json", "sessions"))
+    files is neither): its protocol.toml, with its record, sessions or lock beside it, or
+    itself the resolved protocol a run writes first (a run stopped before anything else)."""
+    protocol = folder / "protocol.toml"
+    if not protocol.is_file():
+        return False
+    if any((folder / name).exists()
+           for name in ("run.json", "session.json", "sessions", ".study-run.lock")):
+        return True
+    try:
+        with open(protocol, encoding="utf-8", errors="replace") as file:
+            return file.read(10) == "# Resolved"  # (what study.protocol.dump_protocol writes)
+    except OSError:
+        return False
 
 
 #: the file name ending of each export format
@@ -447,17 +457,18 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
         table = log.table.replace_schema_metadata({**(log.table.schema.metadata or {}),
                                                    **EXPORT_MARK})
 
-        def write(path: Path) -> None:
+        def write(path) -> None:  # (a path, or a stream)
             pq.write_table(table, path, compression="zstd")
     else:
         frame = log.table.to_pandas()
         frame["prediction"] = frame["prediction"].map(
             lambda v: "" if v is None else " ".join(f"{x:.6g}" for x in v))
 
-        def write(path: Path) -> None:
+        def write(path) -> None:
             frame.to_csv(path, index=False)
     if is_stream(target):
-        write(target)
+        with opened_stream(target) as stream:
+            write(stream)
     else:
         # A new file renamed into place rather than a file written over: a name that is a
         # hard link to a recorded file leaves the recording as it was (and a cut-short export
