@@ -382,11 +382,24 @@ def test_calibrate_keeps_an_earlier_file_and_never_writes_over_a_record(generate
     link = tmp_path / "link.toml"
     link.symlink_to(recorded)
     before = recorded.read_bytes()
-    for out in (generated / "protocol.toml", recorded, link):
+    stopped = tmp_path / "stopped"  # (a run stopped before it wrote more than its protocol)
+    stopped.mkdir()
+    shutil.copy(generated / "protocol.toml", stopped / "protocol.toml")
+    for out in (generated / "protocol.toml", recorded, link, stopped / "protocol.toml"):
         assert main(["calibrate", str(generated), "--out", str(out), "--force"]) == 2
         assert (f"--out {out}: that file holds what was recorded; expected a new file (nothing "
                 f"was written)") in capsys.readouterr().err
     assert recorded.read_bytes() == before
+    # A folder of one's own protocol files is no run folder: its files are the user's to
+    # replace
+    own = tmp_path / "mine"
+    own.mkdir()
+    (own / "protocol.toml").write_text('name = "mine"\n')
+    (own / "summary.md").write_text("notes\n")
+    assert main(["calibrate", str(generated), "--out", str(own / "summary.md"), "--force"]) == 0
+    assert "[teachers.calibrated]" in (own / "summary.md").read_text()
+    shutil.rmtree(own)
+    shutil.rmtree(stopped)
     # Written over when asked, as a new file renamed into place: a hard link to the earlier
     # file keeps what it held.
     kept = tmp_path / "kept.toml"
