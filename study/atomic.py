@@ -111,8 +111,11 @@ def out_file(path: Path) -> Path:
             raise ValueError("expected a file to write, found a loop of links") from None
     try:
         target = path.resolve(strict=False)
-    except (RuntimeError, OSError):  # (a loop, as Python 3.11-3.12 say it)
+    except RuntimeError:  # (a loop, as Python 3.11-3.12 say it)
         raise ValueError("expected a file to write, found a loop of links") from None
+    except OSError as exc:  # (a link that cannot be read, say)
+        raise ValueError(f"expected a file to write, found a path that does not resolve "
+                         f"({exc.strerror or exc})") from None
     if not target.parent.is_dir():
         where = f" (where the link {path} points)" if path.is_symlink() else ""
         raise ValueError(f"expected an existing folder to write into, found no "
