@@ -95,6 +95,23 @@ def opened_stream(path: Path) -> Iterator[BinaryIO]:
     text.buffer.flush()
 
 
+def write_out(target: Path, write: Callable[[BinaryIO], object]) -> None:
+    """Write a command's ``--out`` (``target`` from :func:`out_file`) with ``write(file)``, in
+    bytes: through the stream it is, or as a new file renamed into place - so that another
+    name of the file that was there (a hard link to a recording) keeps its content, and a
+    write cut short leaves no half file."""
+    if is_stream(target):
+        with opened_stream(target) as stream:
+            write(stream)
+        return
+
+    def to_file(temporary: Path) -> None:
+        with open(temporary, "wb") as file:
+            write(file)
+
+    replace_atomically(target, to_file, make_folder=False)
+
+
 def out_file(path: Path) -> Path:
     """Where a command's ``--out`` file is to be written: the file a link points at (the link
     stays), or the stream itself; a ``ValueError`` that says why when that is no file in an

@@ -426,7 +426,7 @@ def live_ended_early(protocol: str, participant: str, from_part: int, parts: int
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from study.atomic import is_stream, opened_stream, out_file, replace_atomically
+    from study.atomic import is_stream, out_file, write_out
     from study.calibrate import calibrate
     from study.recording.files import holds_a_record
 
@@ -439,25 +439,23 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if holds_a_record(out):
         raise StudyError(f"--out {out}: that file holds what was recorded; expected a new "
                          f"file (nothing was written)")
-    if out.exists() and not is_stream(out) and not args.force:
+    streamed = is_stream(target)
+    if out.exists() and not streamed and not args.force:
         # (an earlier fit there, another participant's, say: kept unless asked)
         raise StudyError(f"--out {out}: expected a new file, found one there already (nothing "
                          f"was written; --force writes over it)")
-    streamed = is_stream(target)
     # (written to a stream - /dev/stdout, a pipe - the teacher file goes there alone, and what
     # the command says to stderr, as export does)
     said = sys.stderr if streamed else sys.stdout
     result = calibrate(args.sessions)
     print(result.report(), file=said)
-    text = result.toml(args.name)
+    text = result.toml(args.name).encode()
+    write_out(target, lambda file: file.write(text))
     if streamed:
-        with opened_stream(target) as stream:
-            stream.write(text.encode())
         print(f"\nteacher configuration: written to {args.out}", file=said)
-        return 0
-    replace_atomically(target, lambda temporary: temporary.write_text(text), make_folder=False)
-    print(f"\nteacher configuration: {args.out} (use it as [teachers.{args.name}] file = "
-          f"\"{args.out}\")")
+    else:
+        print(f"\nteacher configuration: {args.out} (use it as [teachers.{args.name}] file = "
+              f"\"{args.out}\")")
     return 0
 
 

@@ -54,6 +54,7 @@ from study.display import missing_display
 from study.errors import (MapError, ProtocolError, RunFolderError, StudyError,
                           os_error_text, study_hint, traceback_wanted)
 from study.protocol import Protocol, dump_protocol, load_protocol
+from study.recording.files import is_run_folder
 from study.recording.table import in_order
 from study.results import (
     LOAD_SCHEMA,
@@ -268,9 +269,8 @@ def open_run_folder(folder: Path, protocol: Protocol) -> None:
             # the broadest first (the protocol's name before one condition's learner setting)
             differences.sort(key=lambda text: text.split(":")[0].count(".") +
                              text.split(":")[0].count("["))
-            ran = ((folder / "run.json").exists() or (folder / "sessions").is_dir()
-                   or text.startswith("# Resolved"))  # (what dump_protocol writes)
-            if not ran:  # (a first run may fail before run.json: its protocol tells it)
+            # (a first run may fail before run.json: its resolved protocol tells it)
+            if not is_run_folder(folder):
                 raise RunFolderError(f"{existing}: expected a run folder's resolved protocol, "
                                      f"found a protocol file of one's own; run into a new "
                                      f"folder")

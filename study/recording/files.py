@@ -24,9 +24,9 @@ from pathlib import Path
 
 import pyarrow.compute as pc
 
+from study.atomic import is_stream, out_file, write_out
 from study.display import missing_display
 from study.errors import RunFolderError
-from study.atomic import is_stream, opened_stream, out_file, replace_atomically
 from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, read_events
 
 RRD_MAGIC = b"RRF2"
@@ -376,10 +376,10 @@ def holds_a_record(target: Path) -> bool:
         return False
     if name.endswith(_RECORD_SUFFIXES):
         return True
-    if target.parent.name == "sessions" and _is_run_folder(target.parent.parent):
+    if target.parent.name == "sessions" and is_run_folder(target.parent.parent):
         return name.endswith((".parquet", ".rrd", ".arrows"))
     # (a live session's folder has a protocol.toml too, and its session.json)
-    return _is_run_folder(target.parent) and name in (*_RUN_FILES, "session.json")
+    return is_run_folder(target.parent) and name in (*_RUN_FILES, "session.json")
 
 
 def _overwrites_a_record(files: SessionFiles, target: Path) -> bool:
@@ -394,7 +394,7 @@ def _overwrites_a_record(files: SessionFiles, target: Path) -> bool:
     return target.parent == folder.resolve() and target.name.startswith(f"{files.name}.")
 
 
-def _is_run_folder(folder: Path) -> bool:
+def is_run_folder(folder: Path) -> bool:
     """A run folder of study run or a live session's folder (a folder of one's own protocol
     files is neither): its protocol.toml, with its record, sessions or lock beside it, or
     itself the resolved protocol a run writes first (a run stopped before anything else)."""
@@ -457,21 +457,14 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
         table = log.table.replace_schema_metadata({**(log.table.schema.metadata or {}),
                                                    **EXPORT_MARK})
 
-        def write(path) -> None:  # (a path, or a stream)
-            pq.write_table(table, path, compression="zstd")
+        def write(file) -> None:
+            pq.write_table(table, file, compression="zstd")
     else:
         frame = log.table.to_pandas()
         frame["prediction"] = frame["prediction"].map(
             lambda v: "" if v is None else " ".join(f"{x:.6g}" for x in v))
 
-        def write(path) -> None:
-            frame.to_csv(path, index=False)
-    if is_stream(target):
-        with opened_stream(target) as stream:
-            write(stream)
-    else:
-        # A new file renamed into place rather than a file written over: a name that is a
-        # hard link to a recorded file leaves the recording as it was (and a cut-short export
-        # leaves no half file). A symbolic link's own target is what is replaced.
-        replace_atomically(written, write, make_folder=False)
+        def write(file) -> None:
+            frame.to_csv(file, index=False)
+    write_out(written, write)  # (a symbolic link's own target is what is replaced)
     return target
