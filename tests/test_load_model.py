@@ -541,15 +541,21 @@ def test_a_lapse_stays_a_lapse_when_the_teacher_leaves_before_the_patience_ends(
 SCRIPTED_ONCE = TeacherConfig(kind=TeacherKind.SCRIPTED, moves=(2,))  #: E once, then declines
 
 
+def _asked_and_declined(one_cell, **clock_changes):
+    """Passive teaching on ONE_CELL, asked every step, a patience of 1 s, by SCRIPTED_ONCE."""
+    cond = condition(one_cell, timing=Timing.PASSIVE, budget=5, trigger=Trigger.ALWAYS,
+                     patience_s=1.0)
+    return dataclasses.replace(
+        cond, teaching=dataclasses.replace(cond.teaching, teacher=SCRIPTED_ONCE),
+        clock=dataclasses.replace(cond.clock, **clock_changes))
+
+
 def test_a_request_the_teacher_declines_is_missed_as_declined(one_cell):
     # A scripted teacher reacts at once and always notices: the first request (2 s) is
     # answered with E, the food; every later one is declined on sight and stays open until
     # the robot's patience (1 s) ends: problem 1 asks at 5 s and gives up at 6 s.
-    cond = condition(one_cell, timing=Timing.PASSIVE, budget=5, trigger=Trigger.ALWAYS,
-                     patience_s=1.0)
-    cond = dataclasses.replace(cond, teaching=dataclasses.replace(cond.teaching,
-                                                                  teacher=SCRIPTED_ONCE))
-    events = run_session(cond, 0, run_seed=1, problems=20).events.to_pandas()
+    events = run_session(_asked_and_declined(one_cell), 0, run_seed=1,
+                         problems=20).events.to_pandas()
     answers = events[events["kind"] == "answer"]
     assert list(zip(answers["sim_time"], answers["request"])) == [(2.0, 1)]
     declines = events[(events["kind"] == "input") & (events["detail"] == "declined")]
@@ -565,11 +571,7 @@ def test_a_request_the_teacher_declines_is_missed_as_declined(one_cell):
 def test_a_decline_stays_a_decline_when_the_teacher_leaves_before_the_patience_ends(one_cell):
     # declined at 5 s; the teacher's time ends at 5.5 s, the patience at 6 s: declining was the
     # teacher's own doing, as a lapse is (not 'gone', which study calibrate leaves out)
-    cond = condition(one_cell, timing=Timing.PASSIVE, budget=5, trigger=Trigger.ALWAYS,
-                     patience_s=1.0)
-    cond = dataclasses.replace(
-        cond, teaching=dataclasses.replace(cond.teaching, teacher=SCRIPTED_ONCE),
-        clock=ClockConfig(step_s=1.0, reset_s=2.0, available_s=5.5))
+    cond = _asked_and_declined(one_cell, available_s=5.5)
     events = run_session(cond, 0, run_seed=1, problems=5).events.to_pandas()
     assert events.loc[events["kind"] == "teacher_gone", "sim_time"].tolist() == [5.5]
     miss = events[events["kind"] == "miss"].iloc[0]
