@@ -34,7 +34,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 import simpy.rt
 
 from study.display import missing_display
@@ -43,7 +42,7 @@ from study.live.input import Command, InputConfig, InputMapper, Joysticks, Kind
 from study.live.tlx import Questionnaire
 from study.protocol import Condition, Protocol, dump_protocol
 from study.recording.table import TABLE_SUFFIX, finish_journal, in_order
-from study.results import LOAD_SCHEMA, to_table
+from study.results import LOAD_SCHEMA, to_table, write_atomic
 from study.session import RecordingPlan, build_session
 from study.teachers.joystick import JoystickTeacher
 from study.teachers.oracle import OracleTeacher
@@ -654,9 +653,10 @@ class LiveSession:
             journal = self.folder / "session.events.arrows"
             finish_journal(journal, in_order(result.events),
                            self.folder / f"session{TABLE_SUFFIX}")
-            pq.write_table(to_table(result.problems), self.folder / "problems.parquet")
-            pq.write_table(pa.Table.from_pylist([result.load], schema=LOAD_SCHEMA),
-                           self.folder / "load.parquet")
+            # (each either whole or absent, as a sweep's: a full disk leaves no torn table)
+            write_atomic(to_table(result.problems), self.folder / "problems.parquet")
+            write_atomic(pa.Table.from_pylist([result.load], schema=LOAD_SCHEMA),
+                         self.folder / "load.parquet")
             return self._write_record(status or ("complete" if finished else "quit"), answers,
                                       problems=int(len(result.problems)))
 
