@@ -17,8 +17,7 @@ import signal
 import sys
 from pathlib import Path
 
-from study.errors import (ConfigError, StudyError, os_error_text, study_hint,
-                          traceback_wanted)
+from study.errors import ConfigError, StudyError, os_error_text, study_hint, traceback_wanted
 
 DEFAULT_PROTOCOL = "quickstart"
 
@@ -242,8 +241,8 @@ def _expanded(path: Path) -> list[Path]:
 def _cmd_run(args: argparse.Namespace) -> int:
     from study.backends import interrupt_on
     from study.protocol import load_protocol
-    from study.sweep import run_protocol
     from study.results import format_summary
+    from study.sweep import run_protocol
 
     protocol = load_protocol(args.protocol)
     if args.run_dir is None:  # (with --run-dir, --out and its default are not used)

@@ -43,8 +43,8 @@ from typing import Any
 
 from study.errors import ConfigError, MapError, ProtocolError, did_you_mean
 from study.ics.config import SYNONYMS, ICSConfig, XCSConfig
-from study.load_model import ClockConfig, LoadConfig
 from study.live.input import LiveConfig
+from study.load_model import ClockConfig, LoadConfig
 from study.recording.config import RecordingConfig
 from study.teaching import TeacherConfig, TeacherKind, TeachingConfig
 from study.world import builtin_maps, load_map

@@ -51,8 +51,15 @@ from tqdm import tqdm
 from study.atomic import replace_atomically, write_bytes_atomic
 from study.backends import Backend, BackendSpec, open_backend
 from study.display import missing_display
-from study.errors import (MapError, ProtocolError, RunFolderError, StudyError,
-                          os_error_text, study_hint, traceback_wanted)
+from study.errors import (
+    MapError,
+    ProtocolError,
+    RunFolderError,
+    StudyError,
+    os_error_text,
+    study_hint,
+    traceback_wanted,
+)
 from study.protocol import Protocol, dump_protocol, load_protocol
 from study.recording.files import is_run_folder
 from study.recording.table import in_order

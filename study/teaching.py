@@ -15,10 +15,9 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
-
-from pathlib import Path
 
 from study.errors import ConfigError, StudyError
 from study.ics import XCS, Mode

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from study.ics import ICSConfig, Mode, Origin, Rewrite, XCS, XCSConfig
+from study.ics import XCS, ICSConfig, Mode, Origin, Rewrite, XCSConfig
 from study.ics.config import Cluster
 
 STATE = 0b1010

@@ -8,8 +8,7 @@ import pandas as pd
 from study.ics import XCS, XCSConfig
 from study.protocol import Condition
 from study.seeding import session_seeds
-from study.session import (RecordingPlan, play_problem, problem_mode, run_problem_fast,
-                           run_session)
+from study.session import RecordingPlan, play_problem, problem_mode, run_problem_fast, run_session
 from study.world import Woods
 
 

@@ -19,8 +19,8 @@ from study.protocol import parse_protocol
 from study.world import grid_tables, load_map
 from study.world.palette import CELL_COLOURS
 from tests.conftest import PROTOCOLS
-from tests.test_live_devices import VirtualPad, need_virtual_pads
 from tests.live_support import events_of, key
+from tests.test_live_devices import VirtualPad, need_virtual_pads
 
 PROTOCOL = """\
 name = "live-test"

@@ -8,9 +8,9 @@ from scipy import stats
 
 from study.ics import XCS, XCSConfig
 from study.protocol import Condition, load_protocol
+from study.session import run_session
 from study.teachers import OracleTeacher, ScriptedTeacher
 from study.teaching import TeacherConfig, TeacherKind, TeachingConfig, Timing, teaching_trial
-from study.session import run_session
 from study.world import Woods, grid_tables
 from tests.conftest import PROTOCOLS
 

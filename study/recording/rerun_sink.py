@@ -39,8 +39,7 @@ import rerun.blueprint as rrb
 
 from study.recording.events import EVENT_FIELDS
 from study.world import ACTION_NAMES, GridMap
-from study.world.palette import (ANIMAT_COLOUR, CELL_COLOURS, TEACHER_COLOUR, TRAIL,
-                                  neighbour_images)
+from study.world.palette import ANIMAT_COLOUR, CELL_COLOURS, TEACHER_COLOUR, TRAIL, neighbour_images
 
 #: The teacher's states in the lane, each its colour (``gone``: the Rerun view's name for away
 #: once the teacher has left; the event table keeps ``away``).

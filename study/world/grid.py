@@ -11,8 +11,8 @@ the same tables can be handed to compiled code.
 
 from __future__ import annotations
 
-import re
 import functools
+import re
 from collections import deque
 from dataclasses import dataclass, field
 from importlib import resources
