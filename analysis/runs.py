@@ -217,8 +217,9 @@ def taught_share(problems: pd.DataFrame, condition: str, by: str) -> pd.DataFram
 
 
 def per_experiment(problems: pd.DataFrame, condition: str, column: str, first: int | None = None,
-                   last: int | None = None) -> pd.Series:
-    """Per experiment, the mean of ``column`` over its first or last N exploit problems (or all)."""
+                   last: int | None = None, untaught: bool = False) -> pd.Series:
+    """Per experiment, the mean of ``column`` over its first or last N exploit problems (or all);
+    ``untaught``: over those of them the teacher taught no step in (the window stays the same)."""
     rows = problems[(problems["condition"] == condition) & (problems["phase"] == "exploit")]
     rows = rows.sort_values(["experiment", "problem"])
     groups = rows.groupby("experiment")
@@ -226,4 +227,6 @@ def per_experiment(problems: pd.DataFrame, condition: str, column: str, first: i
         rows = groups.head(first)
     elif last is not None:
         rows = groups.tail(last)
+    if untaught:
+        rows = rows[rows["taught"] == 0]
     return rows.groupby("experiment")[column].mean()

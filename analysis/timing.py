@@ -65,8 +65,7 @@ def condition_table(run: Run, load: pd.DataFrame) -> pd.DataFrame:
         # The same early window without the problems the teacher taught in: passive and
         # anytime teaching teach within exploit problems, so the plain figure includes the
         # teacher's own driving.
-        own = per_experiment(run.problems[run.problems["taught"] == 0], condition.name, "steps",
-                             first=WINDOW)
+        own = per_experiment(run.problems, condition.name, "steps", first=WINDOW, untaught=True)
         last = per_experiment(run.problems, condition.name, "steps", last=WINDOW)
         mine = run.problems[(run.problems["condition"] == condition.name)
                             & (run.problems["phase"] == "exploit")

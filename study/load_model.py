@@ -188,13 +188,14 @@ class _Counts:
 class ScheduledSession:
     """One session on a SimPy clock: robot, teacher, timing policy and their events.
 
-    ``on_problem`` is called with every finished :class:`ProblemRecord` (the session table).
+    ``on_problem`` is called with every finished :class:`ProblemRecord` (the session table);
+    ``trial_starts`` draws the start cells of pre-teaching trials.
     """
 
     def __init__(self, env: simpy.Environment, *, world: Woods, learner: XCS,
                  teacher: Teacher | None, teaching: TeachingConfig, clock: ClockConfig,
                  recorder: Recorder, problems: int, on_problem,
-                 load: LoadConfig | None = None) -> None:
+                 trial_starts: np.random.Generator, load: LoadConfig | None = None) -> None:
         if teaching.timing is not Timing.NONE and teacher is None:
             raise ValueError(f"timing '{teaching.timing.value}' needs a teacher")
         self.env = env
@@ -206,6 +207,9 @@ class ScheduledSession:
         self.recorder = recorder
         self.problems = problems
         self.on_problem = on_problem
+        #: where pre-teaching trials start: a stream apart from the world's, which the
+        #: problems draw from, so that problem k starts on the same cell in every condition
+        self.trial_starts = trial_starts
         self.load = load or LoadConfig()
         #: the running load, read only by the ``metric`` events of a full recording (kept
         #: there alone: every state change updates it, on the scheduler's hottest path)
@@ -480,7 +484,7 @@ class ScheduledSession:
         self.learner.begin_problem(mode)
         if self.teacher is not None:
             self.teacher.reset()
-        self.world.reset(self.world.draw_start())
+        self.world.reset(self.world.draw_start(self.trial_starts if problem < 0 else None))
         self._set_mode("teaching" if mode is Mode.TEACH else "autonomous")
         self._start_cell = self.world.cell
         while True:

@@ -4,7 +4,7 @@ Session ``(experiment e)`` of a run with seed ``s`` draws from ``SeedSequence(s,
 and each component from its own child of that, so the streams never overlap, a session's result
 does not depend on which other sessions ran or in which order, and every condition of an
 experiment sees the same world stream (common random numbers: conditions are compared on the
-same start cells).
+same start cells; pre-teaching trials draw theirs from a stream of their own).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 #: Components that own a generator, in a fixed order (append only: the order fixes the streams).
-COMPONENTS = ("world", "learner", "teacher", "scheduler", "attention")
+COMPONENTS = ("world", "learner", "teacher", "scheduler", "attention", "trials")
 
 
 @dataclass(frozen=True, slots=True)
@@ -28,6 +28,9 @@ class SessionSeeds:
     attention: np.random.SeedSequence
     """The simulated teacher's attention: its own stream, so that settings of requests or
     reactions leave the schedule of watching and looking away the same."""
+    trials: np.random.SeedSequence
+    """The start cells of pre-teaching trials: their own stream, so that problem k of every
+    condition of an experiment starts on the same cell, however many trials came before it."""
 
     def generator(self, component: str) -> np.random.Generator:
         """A numpy Generator for ``component``."""

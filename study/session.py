@@ -188,7 +188,7 @@ def build_session(condition: Condition, experiment: int, *, run_seed: int, probl
     scheduler = ScheduledSession(env, world=world, learner=learner, teacher=teacher,
                                  teaching=condition.teaching, clock=condition.clock,
                                  recorder=recorder, problems=problems, on_problem=rows.add,
-                                 load=condition.load)
+                                 trial_starts=seeds.generator("trials"), load=condition.load)
     return BuiltSession(condition, experiment, scheduler, sink, rows, recorder, plan)
 
 

@@ -467,6 +467,21 @@ def test_the_load_table_is_the_mean_of_the_sessions(timing_run):
                                                                        "answered"] <= 5)
 
 
+def test_early_untaught_problems_are_the_early_window_less_the_taught_ones(timing_run):
+    folder, result = timing_run
+    problems = read_table(folder / "problems.parquet")
+    table = pd.read_csv(result.folder / "load_by_condition.csv").set_index("condition")
+    for condition in ("passive-20", "anytime-20"):
+        exploit = problems[(problems["condition"] == condition)
+                           & (problems["phase"] == "exploit")]
+        by_hand = []
+        for _, rows in exploit.sort_values("problem").groupby("experiment"):
+            window = rows.head(50)  # the first 50 exploit problems, as "early steps" has them
+            assert (window["taught"] > 0).any()  # (the case: some of them taught)
+            by_hand.append(window.loc[window["taught"] == 0, "steps"].mean())
+        assert table.loc[condition, "early_own_steps"] == pytest.approx(np.mean(by_hand))
+
+
 def _not_dominated(table: pd.DataFrame) -> set[str]:
     """The conditions no other has at most the load and at most the early steps of, and less of
     one: every pair compared."""

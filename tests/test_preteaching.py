@@ -8,7 +8,7 @@ from scipy import stats
 
 from study.ics import XCS, XCSConfig
 from study.protocol import Condition, load_protocol
-from study.session import run_session
+from study.session import RecordingPlan, run_session
 from study.teachers import OracleTeacher, ScriptedTeacher
 from study.teaching import TeacherConfig, TeacherKind, TeachingConfig, Timing, teaching_trial
 from study.world import Woods, grid_tables
@@ -57,10 +57,30 @@ def test_a_session_records_its_teaching_trials_before_problem_zero():
     assert len(autonomous) == 40
 
 
+def test_problems_after_the_trials_start_where_the_untaught_condition_s_do():
+    # Common random numbers (docs/protocols.md "Seeds"): problem k of an experiment starts on
+    # the same cell in every condition, however many teaching trials came first.
+    def starts(condition: Condition) -> tuple[list[int], list[int]]:
+        events = run_session(condition, 0, run_seed=7, problems=30,
+                             plan=RecordingPlan(detail="full")).events.to_pandas()
+        ends = events[events["kind"] == "problem_end"]
+        after = ends[ends["problem"] >= 0]
+        assert after["problem"].tolist() == list(range(30))
+        return ends[ends["problem"] < 0]["cell"].tolist(), after["cell"].tolist()
+
+    _, untaught = starts(Condition(name="none"))
+    trials_5, after_5 = starts(pre(5))
+    trials_10, after_10 = starts(pre(10))
+    assert after_5 == untaught and after_10 == untaught
+    assert trials_10[:5] == trials_5  # the trials' own stream: pre-5's are pre-10's first five
+    assert trials_5 != untaught[:5]  # (not the problems' cells: with the world's they were)
+
+
 def test_a_scripted_pre_teaching_is_reproducible():
     condition = pre(2, kind=TeacherKind.SCRIPTED, moves=(4, 4, 4))
-    first = run_session(condition, 1, run_seed=5, problems=30).problems
-    again = run_session(condition, 1, run_seed=5, problems=30).problems
+    # (seed 7's experiment 1: its first trial starts a step south of food, its second not)
+    first = run_session(condition, 1, run_seed=7, problems=30).problems
+    again = run_session(condition, 1, run_seed=7, problems=30).problems
     assert first.equals(again)
     # the script's three moves, one per step, and no more: the first trial starts next to the
     # food (its one step taught), the second is taught its first two steps, then goes on alone

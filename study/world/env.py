@@ -42,9 +42,10 @@ class Woods:
         self.cell = int(self._free[0])
         self.steps = 0
 
-    def draw_start(self) -> int:
-        """Draw a uniformly random blank start cell from the environment's generator."""
-        return int(self._free[self.rng.integers(self._free.size)])
+    def draw_start(self, rng: np.random.Generator | None = None) -> int:
+        """Draw a uniformly random blank start cell from ``rng`` (default: the environment's
+        generator)."""
+        return int(self._free[(self.rng if rng is None else rng).integers(self._free.size)])
 
     def reset(self, cell: int | None = None) -> int:
         """Start a new problem on ``cell`` (default: a random blank cell); return the
