@@ -329,8 +329,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     files = locate(_newest(args.session), args.name)
     if files.rrd is None:
         raise StudyError(f"session {files.name}: expected a Rerun recording ({files.name}.rrd), "
-                         f"found none (full sessions record one unless [recording] rerun = "
-                         f"false: see [recording])")
+                         f"found none (only the sessions [recording] full names record every "
+                         f"step and a Rerun recording - by default experiment 0 of each "
+                         f"condition - and none with [recording] rerun = false)")
     print(session_status(files))
     summary = read_rrd(files.rrd)
     if summary.truncated:
@@ -344,7 +345,10 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         summary.discard_copy()  # (no viewer will read it)
         return 0
     if args.screenshot is not None:
-        print(f"screenshot: {screenshot(summary.readable, args.screenshot)}")
+        try:
+            print(f"screenshot: {screenshot(summary.readable, args.screenshot)}")
+        finally:
+            summary.discard_copy()  # (the viewer has read it and is gone)
         return 0
     open_viewer(summary.readable)
     print(f"opened {summary.readable} in the Rerun viewer")

@@ -205,6 +205,9 @@ class ScheduledSession:
         self.teaching = teaching
         self.clock = clock
         self.recorder = recorder
+        # The events before the first problem (the session's start, the teacher's first state)
+        # are stamped with it: -T with T pre-teaching trials, which come before problem 0.
+        recorder.problem = -teaching.teaching_trials
         self.problems = problems
         self.on_problem = on_problem
         #: where pre-teaching trials start: a stream apart from the world's, which the

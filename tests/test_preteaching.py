@@ -76,6 +76,15 @@ def test_problems_after_the_trials_start_where_the_untaught_condition_s_do():
     assert trials_5 != untaught[:5]  # (not the problems' cells: with the world's they were)
 
 
+def test_the_events_before_the_first_trial_are_stamped_with_its_problem():
+    events = run_session(pre(3), 0, run_seed=2, problems=4,
+                         plan=RecordingPlan(detail="full")).events.to_pandas()
+    first_trial = events[events["kind"] == "problem_end"].index[0]
+    before = events.loc[:first_trial]
+    assert {"session_start", "teacher_state", "ready"} <= set(before["kind"])
+    assert (before["problem"] == -3).all()  # (the problem timeline has them before the trials)
+
+
 def test_a_scripted_pre_teaching_is_reproducible():
     condition = pre(2, kind=TeacherKind.SCRIPTED, moves=(4, 4, 4))
     # (seed 7's experiment 1: its first trial starts a step south of food, its second not)

@@ -302,6 +302,13 @@ def test_export_writes_the_event_table(recorded, tmp_path, fmt):
     frame = pd.read_csv(out) if fmt == "csv" else pd.read_parquet(out)
     assert len(frame) == result.events.num_rows
     assert dict(collections.Counter(frame["kind"])) == kind_counts(result.events)
+    if fmt == "csv":  # integer columns with gaps are written as integers, not as 304.0
+        steps = result.events.to_pandas().query("kind == 'step'")
+        lines = out.read_text().splitlines()
+        header = lines[0].split(",")
+        row = next(line.split(",") for line in lines[1:] if ",step," in line)
+        for column in ("cell", "action", "observation", "moved_to"):
+            assert row[header.index(column)] == str(int(steps[column].iloc[0]))
 
 
 KILL_PROTOCOL = """\
@@ -418,6 +425,21 @@ def test_a_screenshot_uses_the_wayland_display_there_is(recorded, tmp_path, monk
     assert err.startswith("study: error: the Rerun viewer could not render "), err
     assert "wayland" in err.lower() and "\x1b[" not in err and "WARN" not in err, err
     assert not png.exists()
+
+
+def test_a_screenshot_of_a_cut_recording_leaves_no_copy_behind(recorded, tmp_path, monkeypatch,
+                                                                 capsys):
+    _, folder = recorded
+    copy = tmp_path / "run"
+    shutil.copytree(folder, copy)
+    rrd = copy / "anytime__000.rrd"
+    rrd.write_bytes(rrd.read_bytes()[: mid_message(rrd.read_bytes())])
+    # (a viewer that fails at once, as in the test above: the copy goes whatever came of it)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.setenv("WAYLAND_DISPLAY", "ics-study-no-compositor")
+    assert main(["replay", str(copy), "--screenshot", str(tmp_path / "shot.png")]) == 2
+    assert "opening the readable part" in capsys.readouterr().out
+    assert sorted(path.name for path in copy.iterdir() if path.name.startswith(".")) == []
 
 
 def test_locate_finds_the_first_recorded_session_of_a_run(recorded):

@@ -460,7 +460,13 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
         def write(file) -> None:
             pq.write_table(table, file, compression="zstd")
     else:
-        frame = log.table.to_pandas()
+        import pandas as pd
+        import pyarrow as pa
+
+        # (integer columns with gaps kept as integers: plain to_pandas makes them floats, and
+        # a CSV of cells, actions and 24-bit observations would read 304.0, 3.0, 106496.0)
+        frame = log.table.to_pandas(
+            types_mapper=lambda kind: pd.Int64Dtype() if pa.types.is_integer(kind) else None)
         frame["prediction"] = frame["prediction"].map(
             lambda v: "" if v is None else " ".join(f"{x:.6g}" for x in v))
 
