@@ -396,8 +396,12 @@ def _cmd_live(args: argparse.Namespace) -> int:
             folders, interrupted = exc.folders, exc
     for folder in folders:
         print(f"session: {folder}")
+    # (the command that goes on repeats where the sessions go and at what speed: without them
+    # a participant's parts would land in two folders)
+    repeated = ([] if args.out == Path("live") else ["--out", str(args.out)]) + (
+        [] if args.speed == 1.0 else ["--speed", f"{args.speed:g}"])
     ended = live_ended_early(args.protocol, args.participant, args.from_part, len(order),
-                             folders)
+                             folders, repeated)
     if ended:
         print(ended)
     if interrupted is not None:
@@ -406,9 +410,9 @@ def _cmd_live(args: argparse.Namespace) -> int:
 
 
 def live_ended_early(protocol: str, participant: str, from_part: int, parts: int,
-                     folders: list[Path]) -> str | None:
+                     folders: list[Path], repeated: list[str] = ()) -> str | None:
     """Where a live run that ended early (the person quit) ended, and the command that goes
-    on from there; None for a run that did all its parts."""
+    on from there (with the options ``repeated``); None for a run that did all its parts."""
     from study.recording.files import live_session_status
 
     last = from_part + len(folders) - 1  # the last part a session was started for
@@ -417,7 +421,8 @@ def live_ended_early(protocol: str, participant: str, from_part: int, parts: int
         return None
 
     def go_on(part: int) -> str:
-        return study_hint("live", protocol, "--participant", participant, "--from-part", part)
+        return study_hint("live", protocol, "--participant", participant, *repeated,
+                          "--from-part", part)
 
     if not folders:
         return f"the run ended before part {from_part} began; to go on: {go_on(from_part)}"

@@ -261,8 +261,10 @@ def test_the_live_command_runs_until_the_person_quits(tmp_path, capsys):
     assert ("study: note: no condition of 'watch' asks the person to teach: they watch the "
             "robot learn alone, then answer the questionnaire") in capsys.readouterr().err
     # it ended before anything ran: the command says how to go on (docs/live.md: --from-part)
+    # (with the --out it was given: followed, the parts land in one folder)
     assert out.rstrip().endswith(f"the run ended before part 1 began; to go on: study live "
-                                 f"{path} --participant P1 --from-part 1"), out
+                                 f"{path} --participant P1 --out {tmp_path / 'out'} "
+                                 f"--from-part 1"), out
     assert main(["live", str(path), "--participant", "nobody"]) == 2
     assert "expected an ID with a number in it" in capsys.readouterr().err
     assert main(["live", str(path), "--participant", "P1", "--from-part", "3"]) == 2
@@ -289,6 +291,10 @@ def test_a_run_that_ended_early_says_how_to_go_on(tmp_path):
         f"on after it: {hint} 3")
     assert live_ended_early("p.toml", "P3", 3, 3, [quit_]) == \
         f"the run ended in part 3 of 3, cut short; to run it again and go on: {hint} 3"
+    # where the sessions went and the clock's speed are said again (the parts in one folder)
+    assert live_ended_early("p.toml", "P3", 1, 3, [done], ["--out", "my live", "--speed", "4"]) \
+        == ("the run ended after part 1 of 3; to go on: study live p.toml --participant P3 "
+            "--out 'my live' --speed 4 --from-part 2")
 
 
 def test_the_shipped_live_protocol_is_for_people_only(tmp_path, capsys):

@@ -413,7 +413,7 @@ def test_the_holds_on_a_session_lift_one_at_a_time(pads, tmp_path):
     """Pause, unplug and the quit question each hold the session; it runs again only once
     every hold is lifted: a key after an unplug during the quit question takes the question
     back and leaves the unplug; plugging in during the question leaves the question; after a
-    space pause and an unplug, a key leaves the space pause (space lifts it)."""
+    space pause and an unplug, a key leaves the space pause, and space lifts both."""
     from study.live.app import Controls, QuitGuard
 
     pygame.display.set_mode((10, 10))
@@ -448,6 +448,11 @@ def test_the_holds_on_a_session_lift_one_at_a_time(pads, tmp_path):
     assert act() == (True, unplugged)
     assert act(pygame.K_w) == (True, "press space to go on")  # back, but paused with space
     assert act(pygame.K_SPACE) == (False, None)
+    third = pads()
+    assert act(pygame.K_SPACE) == (True, "press space to go on")
+    third.unplug()
+    assert act() == (True, unplugged)
+    assert act(pygame.K_SPACE) == (False, None)  # space lifts them all (docs/live.md)
     assert not s.quit
     s.recorder.flush(force=True)
     events = s.built.sink.table().to_pandas().sort_values("seq")
@@ -455,6 +460,7 @@ def test_the_holds_on_a_session_lift_one_at_a_time(pads, tmp_path):
     assert controls_log == [
         "pause (quit asked)", "pause (device lost)", "still paused (quit cancelled)",
         "pause (quit asked)", "still paused (device added)", "resume (quit cancelled)",
-        "pause (key)", "pause (device lost)", "still paused (key)", "resume (key)"]
+        "pause (key)", "pause (device lost)", "still paused (key)", "resume (key)",
+        "pause (key)", "pause (device lost)", "resume (key)"]
     inputs = events[events["kind"] == "input"]
     assert inputs["detail"].tolist() == ["paused", "resume"]  # the two direction keys

@@ -511,12 +511,13 @@ class LiveSession:
                 self.recorder.emit("input", action=command.direction, detail="paused")
             self._release("quit", "quit cancelled")
             return
-        if self.lost_pause and command.kind not in (Kind.QUIT, Kind.DEVICE_ADDED,
+        if self.lost_pause and command.kind not in (Kind.QUIT, Kind.PAUSE, Kind.DEVICE_ADDED,
                                                     Kind.DEVICE_LOST, Kind.FOCUS_LOST,
                                                     Kind.FOCUS_GAINED):
-            # Any key or button says the person is back after an unplug, and does nothing
-            # else: a direction moves nothing (the person may not have looked at the robot
-            # yet), but is logged. A pause taken with space before stays (space lifts it).
+            # Any other key or button says the person is back after an unplug, and does
+            # nothing else: a direction moves nothing (the person may not have looked at the
+            # robot yet), but is logged. A pause taken with space before stays; space itself
+            # (below) lifts every hold.
             if command.kind is Kind.MOVE:
                 self.recorder.emit("input", action=command.direction, detail="resume")
             self._release("device", "key")
