@@ -60,7 +60,8 @@ from scipy import optimize, stats
 from study.errors import ProtocolError, StudyError
 from study.load_model import log_end
 from study.protocol import Condition
-from study.recording.files import live_session_record, locate
+from study.recording.files import (SPEED_TOLERANCE, clock_speed, live_session_record,
+                                   locate)
 from study.recording.table import TABLE_SUFFIX, read_events
 from study.sweep import stored_protocol
 from study.teachers.human import DwellModel, HumanFactors, ReactionModel
@@ -80,8 +81,6 @@ MIN_SHAPE_SPELLS = 20
 chi-square holds only with enough of them)."""
 POOR_FIT_P = 0.01
 """Below this p-value a goodness-of-fit check says the model fits poorly."""
-SPEED_TOLERANCE = 0.05
-"""How far a live session's clock speed may be from 1 (measurement noise of the wall clock)."""
 
 _DEFAULTS = HumanFactors()
 _BUSY = ("responding", "teaching")  # states that hide the teacher's attention
@@ -481,24 +480,6 @@ def _session_context(events_path: Path, events: pd.DataFrame,
         return None, f"{protocol_file} has no condition '{name}'"
 
 
-def clock_speed(events_path: Path, events: pd.DataFrame) -> float:
-    """The clock speed a session ran at: 1 for a simulated session (no wall clock); for a live
-    one, what its ``session.json`` says, or else the rate of its session clock against its
-    wall clock over the person's part (the rest runs unpaced)."""
-    # (a damaged or hand-made file that says no speed: the clocks tell, as without one)
-    speed = (live_session_record(events_path.parent) or {}).get("speed")
-    if isinstance(speed, (int, float)):
-        return float(speed)
-    stamped = events[events["wall_time"].notna()]
-    gone = events.loc[events["kind"] == "teacher_gone", "sim_time"]
-    if len(gone):
-        stamped = stamped[stamped["sim_time"] <= float(gone.iloc[0])]
-    wall, sim = stamped["wall_time"].to_numpy(float), stamped["sim_time"].to_numpy(float)
-    if len(stamped) < 2 or np.ptp(wall) < 0.5:  # too short to tell from a frame's lag
-        return 1.0
-    return float(np.polyfit(wall, sim, 1)[0])
-
-
 # ------------------------------------------------------------------------------------------
 # the fit
 
@@ -533,7 +514,12 @@ def calibrate(paths: list[Path]) -> Calibration:
             notes.append(f"{why}: timing read from the events, patience from the misses, "
                          f"audible cues not recognised, move errors not counted")
         elif condition.teaching.timing is not Timing.NONE:
-            teachers.setdefault(condition.teaching.teacher.name, []).append(condition.name)
+            # (every live participant is the protocol's one joystick teacher: the person is
+            # who the session's record names)
+            participant = (live_session_record(files.events.parent) or {}).get("participant")
+            teacher = (f"participant {participant}" if isinstance(participant, str)
+                       else condition.teaching.teacher.name)
+            teachers.setdefault(teacher, []).append(condition.name)
         samples.append(session_samples(events, condition))
     pooled = []
     if len(teachers) > 1:  # (a run folder stands for all its sessions: all its teachers)

@@ -10,6 +10,7 @@ one seed.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 import shutil
@@ -23,7 +24,7 @@ import simpy
 
 from study.calibrate import calibrate, session_samples
 from study.cli import main
-from study.errors import StudyError
+from study.errors import RunFolderError, StudyError
 from study.load_model import ClockConfig
 from study.protocol import Condition, Protocol, load_protocol
 from study.recording.config import FullSessions, RecordingConfig
@@ -192,6 +193,31 @@ def test_sessions_of_several_teachers_are_fitted_as_one_with_a_warning(tmp_path)
         result.warnings
     assert "# warning: the sessions were taught by anna" in result.toml("both")
     assert not any("taught by" in w for w in calibrate(_sessions(folders[0])).warnings)
+
+
+def test_sessions_of_several_participants_are_fitted_as_one_with_a_warning(generated, tmp_path):
+    # Every live participant is the protocol's one joystick teacher: who taught a session is
+    # the participant its record names (they were pooled silently before).
+    folders = []
+    for participant, events in zip(("P11", "P12"), _sessions(generated)[:2]):
+        folder = tmp_path / f"{participant}__gen"
+        folder.mkdir()
+        shutil.copy(events, folder / "session.events.parquet")
+        shutil.copy(generated / "protocol.toml", folder / "protocol.toml")
+        (folder / "session.json").write_text(json.dumps({"participant": participant}))
+        folders.append(folder)
+    warned = [w for w in calibrate(folders).warnings if "taught by" in w]
+    assert warned == ["the sessions were taught by participant P11 (gen-passive), participant "
+                      "P12 (gen-passive): they are fitted as one person; give the sessions of "
+                      "one teacher to fit that one"]
+    assert not any("taught by" in w for w in calibrate(folders[:1]).warnings)
+
+
+def test_a_replay_teacher_refuses_a_session_recorded_at_another_clock_speed(live_paused):
+    from study.teachers.replay import ReplayTeacher
+
+    with pytest.raises(RunFolderError, match=r"recorded at clock speed 4 .*speed 1"):
+        ReplayTeacher.read_session(live_paused)
 
 
 def test_whole_reaction_times_give_the_maximum_likelihood_log_sd(tmp_path):

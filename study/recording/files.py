@@ -21,13 +21,18 @@ import tomllib
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+import numpy as np
 import pyarrow.compute as pc
 
 from study.atomic import is_stream, out_file, write_out
 from study.display import missing_display
 from study.errors import RunFolderError
 from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, read_events
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 RRD_MAGIC = b"RRF2"
 _MESSAGE_HEADER = 16  # bytes before each message payload of an .rrd (kind, length)
@@ -218,6 +223,28 @@ def live_session_record(folder: Path) -> dict | None:
     except (OSError, ValueError):
         return None
     return record if isinstance(record, dict) else None
+
+
+SPEED_TOLERANCE = 0.05
+"""How far a live session's clock speed may be from 1 (measurement noise of the wall clock)."""
+
+
+def clock_speed(events_path: Path, events: pd.DataFrame) -> float:
+    """The clock speed a session ran at: 1 for a simulated session (no wall clock); for a live
+    one, what its ``session.json`` says, or else the rate of its session clock against its
+    wall clock over the person's part (the rest runs unpaced)."""
+    # (a damaged or hand-made file that says no speed: the clocks tell, as without one)
+    speed = (live_session_record(events_path.parent) or {}).get("speed")
+    if isinstance(speed, (int, float)):
+        return float(speed)
+    stamped = events[events["wall_time"].notna()]
+    gone = events.loc[events["kind"] == "teacher_gone", "sim_time"]
+    if len(gone):
+        stamped = stamped[stamped["sim_time"] <= float(gone.iloc[0])]
+    wall, sim = stamped["wall_time"].to_numpy(float), stamped["sim_time"].to_numpy(float)
+    if len(stamped) < 2 or np.ptp(wall) < 0.5:  # too short to tell from a frame's lag
+        return 1.0
+    return float(np.polyfit(wall, sim, 1)[0])
 
 
 def live_session_status(folder: Path) -> str | None:
