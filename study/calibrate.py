@@ -60,8 +60,7 @@ from scipy import optimize, stats
 from study.errors import ProtocolError, StudyError
 from study.load_model import log_end
 from study.protocol import Condition
-from study.recording.files import (SPEED_TOLERANCE, clock_speed, live_session_record,
-                                   locate)
+from study.recording.files import SPEED_TOLERANCE, clock_speed, live_session_record, locate
 from study.recording.table import TABLE_SUFFIX, read_events
 from study.sweep import stored_protocol
 from study.teachers.human import DwellModel, HumanFactors, ReactionModel
