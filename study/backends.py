@@ -131,7 +131,7 @@ def _process_pool(workers: int) -> Iterator[Backend]:
 
     def pool() -> cf.ProcessPoolExecutor:
         return cf.ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                                      initializer=_exit_with_parent, initargs=(os.getpid(),))
+                                      initializer=_start_worker, initargs=(os.getpid(),))
 
     backend = Backend(f"process pool ({workers} workers)", pool(), slots=lambda: workers)
 
@@ -143,8 +143,35 @@ def _process_pool(workers: int) -> Iterator[Backend]:
     backend.restart = restart
     try:
         yield backend
+    except BaseException:
+        # Stopped (Ctrl-C, SIGTERM, an error): the sessions under way are cut, as in-process,
+        # and none a worker holds queued starts - shutdown alone waits for all of them.
+        _stop_workers(backend.executor)
+        raise
     finally:
         backend.executor.shutdown(wait=True, cancel_futures=True)
+
+
+def _stop_workers(executor: cf.ProcessPoolExecutor) -> None:
+    """End a process pool's workers now (their sessions' journals keep what was flushed)."""
+    terminate = getattr(executor, "terminate_workers", None)  # (Python 3.14)
+    if terminate is not None:
+        terminate()
+        return
+    for process in list((getattr(executor, "_processes", None) or {}).values()):
+        if process.is_alive():
+            process.terminate()
+
+
+def _start_worker(parent: int) -> None:
+    """A pool worker's start: Ctrl-C is the sweep's to act on, not the worker's.
+
+    A terminal's Ctrl-C reaches every process of the group: a worker whose session it cut
+    would take the next session queued for it and run that to its end. The sweep ends its
+    workers itself instead (:func:`_stop_workers`).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _exit_with_parent(parent)
 
 
 def _exit_with_parent(parent: int, every_s: float = 1.0) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import errno
 import json
@@ -510,6 +511,60 @@ def test_a_run_in_progress_holds_its_folder_and_sigterm_stops_it_as_ctrl_c(tmp_p
         status.report()
     assert run_protocol(load_protocol(protocol_file), run_dir=folder, progress=False).skipped
     assert sweep_status(folder).status == "complete"
+
+
+LONG_SESSIONS = """\
+name = "long"
+seed = 3
+experiments = 3
+problems = 3000000
+
+[recording]
+full = "all"
+rerun = false
+
+[[conditions]]
+name = "a"
+
+[[conditions]]
+name = "b"
+"""
+
+
+@pytest.mark.parametrize("how", ["ctrl-c to the group", "sigterm to the sweep"])
+def test_a_pool_sweep_stops_at_once_and_starts_no_session_after(tmp_path, how):
+    # Sessions of a minute each on two workers: stopped, the sweep waited for the sessions
+    # under way, and after a Ctrl-C (which reaches the workers too) a worker went on to the
+    # session queued for it.
+    protocol_file = tmp_path / "long.toml"
+    protocol_file.write_text(LONG_SESSIONS)
+    folder = tmp_path / "run"
+    sweep = subprocess.Popen([sys.executable, "-m", "study", "run", str(protocol_file),
+                              "--run-dir", str(folder), "--workers", "2", "--no-analyze",
+                              "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True, start_new_session=True)
+
+    def started() -> list[str]:  # (a full session's journal is made as it starts)
+        return sorted(p.name for p in (folder / "sessions").glob("*.events.arrows"))
+
+    try:
+        deadline = time.monotonic() + 120
+        while len(started()) < 2:
+            assert time.monotonic() < deadline and sweep.poll() is None, sweep.communicate()
+            time.sleep(0.05)
+        before = started()
+        if how == "ctrl-c to the group":
+            os.killpg(sweep.pid, signal.SIGINT)
+        else:
+            sweep.send_signal(signal.SIGTERM)
+        out, err = sweep.communicate(timeout=30)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(sweep.pid, signal.SIGKILL)
+    assert sweep.returncode == 130, (out, err)
+    assert "study: interrupted: stopped after 0 of 6 sessions" in err, err
+    assert started() == before  # (no session started after)
+    assert sweep_status(folder).status == "interrupted"
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads children from /proc")
