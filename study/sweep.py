@@ -584,9 +584,16 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
             " ..." if len(damaged) > 5 else "")
         print(f"{protocol.name}: {len(damaged)} finished session(s) with an unreadable table, "
               f"run again: {names}", file=sys.stderr)
+    cut = _keep_cut_recordings(folder, [job_name(protocol, job) for job in todo])
+    if cut and progress:
+        print(f"{protocol.name}: {len(cut)} session(s) cut short run again from their start; "
+              f"what they recorded is kept in {folder / 'sessions' / CUT_FOLDER} until they "
+              f"are whole", file=sys.stderr)
+    first_source = record.get("source")
     record.update({
         "protocol": protocol.name,
-        "source": protocol.source,
+        # (a resume from the run folder's own protocol.toml: the file the run began with)
+        "source": first_source if isinstance(first_source, str) else protocol.source,
         "seed": protocol.seed,
         "sessions_total": len(everything),
         "sessions_done": skipped,
@@ -709,6 +716,48 @@ def _write_session(folder: Path, protocol: Protocol, job: Job, tables: dict) -> 
         write_atomic(tables[table], session_path(folder, protocol, job, table))
     journal = session_path(folder, protocol, job, "events").with_suffix(".arrows")
     journal.unlink(missing_ok=True)  # its Parquet table now stands for it
+    for earlier in _cut_copies(folder, job_name(protocol, job)):  # (the whole one holds them)
+        earlier.unlink(missing_ok=True)
+
+
+#: Where a resume keeps the recording of a session that was cut short, until the session has run
+#: to its end again (sessions/cut/).
+CUT_FOLDER = "cut"
+
+
+def _cut_copies(folder: Path, name: str) -> list[Path]:
+    aside = folder / "sessions" / CUT_FOLDER
+    return [aside / f"{name}{suffix}" for suffix in (".events.arrows", ".rrd")]
+
+
+def _keep_cut_recordings(folder: Path, names: list[str]) -> list[str]:
+    """Move the recordings of the sessions ``names`` that were cut short (a journal or a .rrd
+    without the session's tables) into ``sessions/cut/``; return those moved.
+
+    A resume runs a cut session again from its start, which would write over what it recorded:
+    the new run records the same (the same seeds), but may be cut sooner. Of two cut recordings
+    of one session the longer is kept; both go once the session is whole.
+    """
+    kept = []
+    for name in names:
+        present = [folder / "sessions" / f"{name}{suffix}" for suffix in (".events.arrows",
+                                                                            ".rrd")]
+        present = [path for path in present if path.exists()]
+        if not present:
+            continue
+        earlier = [path for path in _cut_copies(folder, name) if path.exists()]
+        # (the same settings record the same files, which grow as the session goes on)
+        if sum(p.stat().st_size for p in earlier) >= sum(p.stat().st_size for p in present):
+            for path in present:  # the earlier cut got further: it stays
+                path.unlink()
+        else:
+            for path in earlier:
+                path.unlink()
+            (folder / "sessions" / CUT_FOLDER).mkdir(exist_ok=True)
+            for path in present:
+                os.replace(path, folder / "sessions" / CUT_FOLDER / path.name)
+        kept.append(name)
+    return kept
 
 
 def _combine(folder: Path, protocol: Protocol) -> pd.DataFrame:

@@ -252,6 +252,45 @@ def test_a_resumed_folder_reruns_only_what_is_missing_and_drops_half_written_fil
     assert run_protocol(small_protocol(), run_dir=folder, progress=False).skipped == 6
 
 
+def test_a_resume_keeps_what_a_cut_session_recorded_until_it_is_whole(tmp_path, monkeypatch,
+                                                                      capsys):
+    # A resume runs a cut session again from its start: its journal and .rrd were written over
+    # from the first step, so a resume cut in turn had lost what the first run recorded.
+    from study import sweep
+
+    folder = tmp_path / "run"
+    run_protocol(small_protocol(), run_dir=folder, progress=False)  # a__000 recorded in full
+    sessions, cut = folder / "sessions", folder / "sessions" / "cut"
+    for table in ("", ".events", ".load"):  # a__000 as if cut: no tables, a journal and .rrd
+        (sessions / f"a__000{table}.parquet").unlink()
+    recorded = {"a__000.events.arrows": b"journal of the first run " * 400,
+                "a__000.rrd": (sessions / "a__000.rrd").read_bytes()}
+    for name, content in recorded.items():
+        (sessions / name).write_bytes(content)
+    landing = sweep._write_session
+
+    def cut_again(folder, protocol, job, tables):  # the resume stopped as a__000 lands
+        if sweep.job_name(protocol, job) == "a__000":
+            raise KeyboardInterrupt
+        landing(folder, protocol, job, tables)
+
+    monkeypatch.setattr(sweep, "_write_session", cut_again)
+    with pytest.raises(sweep.SweepInterrupted):
+        run_protocol(small_protocol(), run_dir=folder, progress=True)
+    assert "1 session(s) cut short run again from their start; what they recorded is kept in " \
+           f"{cut} until they are whole" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in cut.iterdir()} == recorded
+    # cut again with less recorded than the first time: the longer recording stays
+    (sessions / "a__000.events.arrows").write_bytes(b"short")
+    with pytest.raises(sweep.SweepInterrupted):
+        run_protocol(small_protocol(), run_dir=folder, progress=False)
+    assert {p.name: p.read_bytes() for p in cut.iterdir()} == recorded
+    monkeypatch.setattr(sweep, "_write_session", landing)
+    run_protocol(small_protocol(), run_dir=folder, progress=False)
+    assert list(cut.iterdir()) == []  # whole again: its own recording stands for them
+    assert (sessions / "a__000.events.parquet").is_file() and (sessions / "a__000.rrd").is_file()
+
+
 def test_a_resume_runs_again_a_session_whose_table_was_damaged(tmp_path, capsys):
     folder = tmp_path / "run"
     run_protocol(small_protocol(), run_dir=folder, progress=False)
