@@ -291,6 +291,16 @@ def test_a_resume_keeps_what_a_cut_session_recorded_until_it_is_whole(tmp_path, 
     assert (sessions / "a__000.events.parquet").is_file() and (sessions / "a__000.rrd").is_file()
 
 
+def test_a_resume_from_the_folders_protocol_keeps_the_source_the_run_began_with(tmp_path):
+    protocol_file = tmp_path / "mine.toml"
+    protocol_file.write_text(dump_protocol(small_protocol()))
+    folder = tmp_path / "run"
+    run_protocol(load_protocol(protocol_file), run_dir=folder, progress=False)
+    (folder / "sessions" / "b__001.parquet").unlink()
+    run_protocol(load_protocol(folder / "protocol.toml"), run_dir=folder, progress=False)
+    assert json.loads((folder / "run.json").read_text())["source"] == str(protocol_file)
+
+
 def test_a_resume_runs_again_a_session_whose_table_was_damaged(tmp_path, capsys):
     folder = tmp_path / "run"
     run_protocol(small_protocol(), run_dir=folder, progress=False)
