@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 from study.errors import RunFolderError, StudyError
 from study.protocol import Protocol
 from study.recording.files import live_session_status
-from study.recording.table import JOURNAL_SUFFIX, read_events
+from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, read_events
 from study.results import PROBLEM_SCHEMA, t_quantile_975
 from study.sweep import read_record, stored_protocol
 
@@ -40,6 +40,13 @@ class Run:
     complete: bool
     load: pd.DataFrame | None = None
     """Per-session load metrics (``load.parquet``), when the run has them."""
+
+    @cached_property
+    def teacher_left(self) -> dict[tuple[str, int], float]:
+        """When the teacher left each session, by (condition, experiment): the session clock
+        time of its ``teacher_gone`` event (their time up, the trials done or the budget used).
+        Sessions without one - no teacher, or cut short before - are absent."""
+        return teacher_left_times(self.folder)
 
     @cached_property
     def conditions(self) -> list[str]:
@@ -102,6 +109,38 @@ def load_run(folder: Path) -> Run:
         load = pd.concat([_read(p) for p in parts], ignore_index=True) if parts else None
     return Run(folder=folder, protocol=protocol, problems=problems, record=record,
                complete=complete, load=load)
+
+
+def teacher_left_times(folder: Path) -> dict[tuple[str, int], float]:
+    """The ``teacher_gone`` times of the sessions recorded in a run folder (see
+    :attr:`Run.teacher_left`): from its event table, or for a run cut short from its sessions'
+    tables and journals, or a live session's own."""
+    combined = folder / "events.parquet"
+    if combined.is_file():
+        paths = [combined]
+    else:
+        sessions = folder / "sessions"
+        paths = sorted(sessions.glob(f"*{TABLE_SUFFIX}")) + sorted(
+            sessions.glob(f"*{JOURNAL_SUFFIX}"))
+        paths += [path for path in (folder / f"session{TABLE_SUFFIX}",
+                                    folder / f"session{JOURNAL_SUFFIX}") if path.is_file()]
+    left: dict[tuple[str, int], float] = {}
+    for path in paths:
+        if path.suffix == ".parquet":  # (only the rows wanted: a run's table is large)
+            try:
+                table = pq.read_table(path, columns=["session", "kind", "sim_time"],
+                                      filters=[("kind", "==", "teacher_gone")])
+            except Exception as exc:  # pyarrow raises several types for a damaged file
+                raise RunFolderError(f"{path}: not a readable event table ({exc})") from None
+        else:
+            table = read_events(path).table.select(["session", "kind", "sim_time"])
+        gone = table.to_pandas()
+        for session, time in zip(gone.loc[gone["kind"] == "teacher_gone", "session"],
+                                 gone.loc[gone["kind"] == "teacher_gone", "sim_time"]):
+            condition, _, number = str(session).rpartition("__")
+            if number.isdigit():
+                left.setdefault((condition, int(number)), float(time))
+    return left
 
 
 def cut_session_problems(journal: Path) -> pd.DataFrame:

@@ -67,10 +67,13 @@ def condition_table(run: Run, load: pd.DataFrame) -> pd.DataFrame:
         # teacher's own driving.
         own = per_experiment(run.problems, condition.name, "steps", first=WINDOW, untaught=True)
         last = per_experiment(run.problems, condition.name, "steps", last=WINDOW)
+        # The teacher's part: exploit problems that ended before the teacher left - when their
+        # time ran out, or before it when the trials were done or the budget used.
         mine = run.problems[(run.problems["condition"] == condition.name)
-                            & (run.problems["phase"] == "exploit")
-                            & (run.problems["end_s"] <= condition.clock.available_s)]
-        part = mine.groupby("experiment")["steps"].mean()
+                            & (run.problems["phase"] == "exploit")]
+        left = mine["experiment"].map(
+            lambda e: run.teacher_left.get((condition.name, int(e)), condition.clock.available_s))
+        part = mine[mine["end_s"] <= left].groupby("experiment")["steps"].mean()
         sessions = load[load["condition"] == condition.name]
         row = {"condition": condition.name, "timing": timing, "budget": budget,
                "teacher": "-" if teaching.timing is Timing.NONE else teaching.teacher.name,
@@ -195,12 +198,13 @@ def clock_curves(run: Run, table: pd.DataFrame, path: Path, minutes: float = 120
                 label = row.condition
             curve = band(_clock_matrix(run.problems, row.condition, grid))
             figures._plot_band(ax, curve, label, TIMING_COLORS[row.timing])
-        # when this teacher's time runs out (conditions may differ; never, for an endless one)
+        # when this teacher's time runs out (conditions may differ; never, for an endless one);
+        # the policy may let them go sooner (the report's "teacher's part" ends there)
         leaves = sorted({a for a in chosen.loc[chosen["timing"] != "none", "available_s"]
                          if math.isfinite(a)})
         for i, available in enumerate(leaves):
             ax.axvline(available / 60.0, color="grey", ls="--", lw=1,
-                       label="teacher leaves" if i == 0 else None)
+                       label="teacher's time ends" if i == 0 else None)
         ax.set_xlabel("session clock (simulated minutes)")
         ax.set_title(f"teacher: {teacher}, budget {budget}")
         ax.set_xlim(0, minutes)
@@ -305,8 +309,8 @@ def section(run: Run, load: pd.DataFrame, out: Path, target_steps: float | None
     ]
     lines = ["## The timing of teaching and the teacher's load", "",
              "Per condition, means over experiments. Early: steps to food over the first "
-             f"{WINDOW} exploit problems; teacher's part: exploit problems that ended while the "
-             "teacher was available; physical: share of the teacher's available time spent "
+             f"{WINDOW} exploit problems; teacher's part: exploit problems that ended before the "
+             "teacher left (their time up, the trials done or the budget used); physical: share of the teacher's available time spent "
              "operating; early, untaught problems: the same window without the exploit problems "
              "the teacher taught in (passive and anytime teaching teach inside them); mental: "
              "share spent vigilant (watching or responding while needed) or "

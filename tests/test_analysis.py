@@ -431,7 +431,7 @@ def test_the_clock_figure_draws_each_conditions_leaving_and_tells_alike_ones_apa
     (ax,) = drawn[0].axes
     labels = [text.get_text() for text in ax.get_legend().get_texts()]
     assert {"passive-5", "passive-20"} <= set(labels) and "passive (20)" not in labels
-    assert {"none", "pre (20)", "anytime (20)", "teacher leaves"} <= set(labels)
+    assert {"none", "pre (20)", "anytime (20)", "teacher's time ends"} <= set(labels)
     leaves = sorted({line.get_xdata()[0] for line in ax.lines
                      if line.get_linestyle() == "--" and len(set(line.get_xdata())) == 1})
     assert leaves == [5.0, 10.0]  # (600 s and 300 s; none for the endless one)
@@ -480,6 +480,26 @@ def test_early_untaught_problems_are_the_early_window_less_the_taught_ones(timin
             assert (window["taught"] > 0).any()  # (the case: some of them taught)
             by_hand.append(window.loc[window["taught"] == 0, "steps"].mean())
         assert table.loc[condition, "early_own_steps"] == pytest.approx(np.mean(by_hand))
+
+
+def test_the_teachers_part_ends_when_the_teacher_left(timing_run):
+    folder, result = timing_run
+    problems = read_table(folder / "problems.parquet")
+    events = read_table(folder / "events.parquet")
+    gone = events[events["kind"] == "teacher_gone"].set_index("session")["sim_time"]
+    table = pd.read_csv(result.folder / "load_by_condition.csv").set_index("condition")
+    for condition in ("pre-20", "anytime-5", "passive-20"):
+        by_hand = []
+        for experiment, rows in problems[(problems["condition"] == condition)
+                                         & (problems["phase"] == "exploit")].groupby("experiment"):
+            left = gone.get(f"{condition}__{experiment:03d}", 600.0)  # (else: the time is up)
+            part = rows[rows["end_s"] <= left]
+            if len(part):
+                by_hand.append(part["steps"].mean())
+        expected = np.mean(by_hand) if by_hand else float("nan")
+        assert table.loc[condition, "part_steps"] == pytest.approx(expected, nan_ok=True)
+    # pre-teaching's teacher leaves after the trials, before any exploit problem
+    assert np.isnan(table.loc["pre-20", "part_steps"])
 
 
 def _not_dominated(table: pd.DataFrame) -> set[str]:
