@@ -25,6 +25,7 @@ import pandas as pd
 from scipy import stats
 
 from analysis.runs import WINDOW, Run, per_experiment, taught_share
+from study.results import t_quantile_975
 from study.teaching import Timing
 
 REPRODUCED = "reproduced"
@@ -74,7 +75,7 @@ def ci95(values: np.ndarray) -> float:
     values = values[~np.isnan(values)]
     if values.size < 2:
         return math.nan
-    return float(stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / math.sqrt(values.size))
+    return t_quantile_975(values.size - 1) * float(values.std(ddof=1)) / math.sqrt(values.size)
 
 
 def _teacher_names(run: Run) -> dict[str, str]:

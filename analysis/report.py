@@ -120,6 +120,9 @@ def _cut_short(run: Run, cut: str = "This run was cut short") -> str:
     done, total = run.record.get("sessions_done"), run.record.get("sessions_total")
     # (a live session's folder has no run.json to count sessions by)
     counted = f" ({done} of {total} sessions finished)" if None not in (done, total) else ""
+    if run.record.get("status") == "failed":  # (it ran to its end: some sessions raised)
+        failed = len(run.record.get("failures", []))
+        cut = cut.replace("was cut short", f"had {failed} failed session(s)")
     return (f"{cut}{counted}: the figures and numbers cover the finished sessions and "
             f"problems only.")
 

@@ -121,8 +121,11 @@ def cheapest(table: pd.DataFrame, target_steps: float | None) -> Target:
         baseline = table[table["timing"] == "none"]
         if baseline.empty:
             return Target(math.nan, "no no-teaching condition to set the default target by",
-                          None, 0, set_by)
+                          None, 0, "none: no no-teaching condition to set the default by")
         target_steps = DEFAULT_TARGET_SHARE * float(baseline["early_steps"].iloc[0])
+        if math.isnan(target_steps):  # (a run too short for an exploit problem)
+            return Target(math.nan, "no teaching has no early steps to set the default target "
+                          "by", None, 0, "none: no teaching has no early steps")
         how = (f"{set_by.removeprefix('default: ')} "
                f"(`study analyze --target-steps X` sets another)")
     else:
@@ -238,24 +241,40 @@ def load_vs_performance(table: pd.DataFrame, path: Path, title: str) -> Path:
     window = _window_words(table)
     panels = (("physical", f"physical load: time operating (% of {window})"),
               ("mental", f"mental load: time vigilant or waiting (% of {window})"))
+    names = _point_names(table)
     for ax, (column, label) in zip(axes, panels):
-        for row in table.itertuples():
+        for row, name in zip(table.itertuples(), names):
             marker = markers.get(row.teacher, "*")
             ax.errorbar(100 * getattr(row, column), row.early_steps, yerr=row.early_ci,
                         fmt=marker, color=TIMING_COLORS[row.timing], capsize=2, ms=7,
                         alpha=0.85)
             if row.timing != "none":
-                ax.annotate(str(row.budget), (100 * getattr(row, column), row.early_steps),
+                ax.annotate(name, (100 * getattr(row, column), row.early_steps),
                             textcoords="offset points", xytext=(5, 4), fontsize=8)
         ax.set_xlabel(label)
     axes[0].set_ylabel(f"steps to food, first {WINDOW} exploit problems")
-    handles = [plt.Line2D([], [], color=c, marker="o", ls="", label=t)
-               for t, c in TIMING_COLORS.items() if (table["timing"] == t).any()]
+    axes[0].set_ylim(bottom=0)  # (an interval of few experiments reaches below: no steps < 0)
+    handles = _timing_handles(plt, table)
     handles += [plt.Line2D([], [], color="grey", marker=m, ls="", label=f"teacher: {t}")
                 for t, m in markers.items()]
     axes[1].legend(handles=handles, loc="upper right")
     fig.suptitle(f"{title} (numbers: budget; bars: 95% CI over experiments)", fontsize=12)
     return figures._save(fig, path)
+
+
+def _point_names(table: pd.DataFrame) -> list[str]:
+    """What a point is labelled with: its budget, or its condition's name where conditions of
+    one timing, budget and teacher differ in other settings (budget alone would not tell)."""
+    keys = list(zip(table["timing"], table["budget"], table["teacher"]))
+    return [str(row.budget) if keys.count(key) == 1 else row.condition
+            for row, key in zip(table.itertuples(), keys)]
+
+
+def _timing_handles(plt, table: pd.DataFrame) -> list:
+    """Legend entries of the timings present, each with the marker no teaching is drawn with
+    (a star) or the teachers' (a circle stands for them)."""
+    return [plt.Line2D([], [], color=c, marker="*" if t == "none" else "o", ls="", label=t)
+            for t, c in TIMING_COLORS.items() if (table["timing"] == t).any()]
 
 
 def pareto_figure(table: pd.DataFrame, frontier: pd.DataFrame, target: Target, path: Path,
@@ -275,9 +294,11 @@ def pareto_figure(table: pd.DataFrame, frontier: pd.DataFrame, target: Target, p
         c = target.cheapest
         ax.plot(100 * c["load_index"], c["early_steps"], "o", ms=16, mfc="none", color="tab:red",
                 label=f"cheapest to target: {c['condition']}")
+    for r in frontier.itertuples():  # (the frontier's points by name: the ones to read)
+        ax.annotate(r.condition, (100 * r.load_index, r.early_steps), textcoords="offset points",
+                    xytext=(5, 4), fontsize=8)
     handles, _ = ax.get_legend_handles_labels()
-    handles += [plt.Line2D([], [], color=c, marker="o", ls="", label=t)
-                for t, c in TIMING_COLORS.items() if (table["timing"] == t).any()]
+    handles += _timing_handles(plt, table)
     handles += [plt.Line2D([], [], color="grey", marker=m, ls="", label=f"teacher: {t}")
                 for t, m in markers.items()]
     ax.legend(handles=handles, loc="best")  # (upper right hid a condition of timing.toml)

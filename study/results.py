@@ -100,19 +100,14 @@ def read_table(path: Path) -> pd.DataFrame:
     return pq.read_table(path).to_pandas()
 
 
-# 97.5% quantiles of Student's t for 1..30 degrees of freedom (two-sided 95% intervals).
-_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
-         2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
-         2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
-
-
 def t_quantile_975(dof: int) -> float:
-    """Student's t 97.5% quantile (exact to 3 decimals up to 30 dof, then an approximation)."""
+    """Student's t 97.5% quantile (two-sided 95% intervals): every interval the summary and
+    the analysis give uses this one."""
     if dof < 1:
         return math.nan
-    if dof <= len(_T975):
-        return _T975[dof - 1]
-    return 1.96 + 2.4 / dof
+    from scipy import stats  # (only where an interval is made: a session never needs it)
+
+    return float(stats.t.ppf(0.975, dof))
 
 
 def mean_ci95(values) -> tuple[float, float]:

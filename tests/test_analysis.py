@@ -502,6 +502,25 @@ def test_the_teachers_part_ends_when_the_teacher_left(timing_run):
     assert np.isnan(table.loc["pre-20", "part_steps"])
 
 
+def test_the_summary_and_the_analysis_give_one_interval_for_one_number(timing_run):
+    folder, result = timing_run
+    summary = pd.read_csv(folder / "summary.csv").set_index("condition")
+    table = pd.read_csv(result.folder / "load_by_condition.csv").set_index("condition")
+    for condition in ("none", "anytime-20"):  # (3 experiments: t 4.3027, which 4.303 was)
+        assert summary.loc[condition, "steps_first50_ci95"] == pytest.approx(
+            table.loc[condition, "early_ci"], rel=1e-9)
+
+
+def test_points_alike_but_for_other_settings_are_labelled_by_their_conditions():
+    from analysis.timing import _point_names
+
+    table = pd.DataFrame({"condition": ["none", "short-wait", "long-wait", "anytime-10"],
+                          "timing": ["none", "passive", "passive", "anytime"],
+                          "budget": [0, 10, 10, 10], "teacher": ["-", "p", "p", "p"]})
+    # (the two passive ones differ in their patience: "10" twice told them not apart)
+    assert _point_names(table) == ["0", "short-wait", "long-wait", "10"]
+
+
 def _not_dominated(table: pd.DataFrame) -> set[str]:
     """The conditions no other has at most the load and at most the early steps of, and less of
     one: every pair compared."""
@@ -577,6 +596,26 @@ def test_a_timing_run_without_no_teaching_has_no_default_target(timing_run, tmp_
     assert ("No target (no no-teaching condition to set the default target by; `study analyze "
             "--target-steps X` sets one).") in report
     assert "at most -" not in report and "at most nan" not in report
+    target = pd.read_csv(copy / "analysis" / "target.csv")  # (it said "default: 25% fewer...")
+    assert target.loc[0, "set_by"] == "none: no no-teaching condition to set the default by"
+
+
+def test_a_run_with_failed_sessions_is_not_said_to_be_cut_short(tmp_path, woods2):
+    from study.protocol import WorldConfig
+    from study.sweep import SweepFailed
+
+    doomed = tmp_path / "doomed.txt"
+    doomed.write_text("\n".join(woods2.rows))
+    protocol = Protocol(name="fails", seed=1, experiments=2, problems=40, conditions=(
+        Condition(name="a"), Condition(name="b", world=WorldConfig(map=str(doomed)))))
+    doomed.unlink()  # the map disappears after the protocol was checked: b's sessions raise
+    with pytest.raises(SweepFailed):
+        run_protocol(protocol, run_dir=tmp_path / "run", progress=False)
+    doomed.write_text("\n".join(woods2.rows))  # (back, for the protocol to load)
+    result = analyze(tmp_path / "run")
+    assert result.cut_short == ("This run had 2 failed session(s) (2 of 4 sessions finished): "
+                                "the figures and numbers cover the finished sessions and "
+                                "problems only.")
 
 
 def test_a_run_is_analysed_with_the_map_it_ran_on(tmp_path):
