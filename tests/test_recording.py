@@ -442,6 +442,37 @@ def test_a_screenshot_of_a_cut_recording_leaves_no_copy_behind(recorded, tmp_pat
     assert sorted(path.name for path in copy.iterdir() if path.name.startswith(".")) == []
 
 
+def test_a_whole_recording_is_replayed_beside_a_damaged_event_table(recorded, tmp_path, capsys):
+    _, folder = recorded
+    copy = tmp_path / "run"
+    shutil.copytree(folder, copy)
+    table = copy / "anytime__000.events.parquet"
+    table.write_bytes(table.read_bytes()[:5000])
+    assert main(["replay", str(copy / "anytime__000.rrd"), "--check"]) == 0
+    out = capsys.readouterr().out
+    assert "the session ended normally (its event table is not readable - " in out, out
+    assert f"{table}: a damaged Parquet file" in out
+    table.write_bytes(b"")  # (an event table is written whole: an empty one was damaged)
+    assert main(["export", str(table)]) == 2
+    assert f"{table}: an empty file, where an event table was expected (one is written " \
+           f"whole" in capsys.readouterr().err
+
+
+def test_a_folder_of_session_folders_is_told_from_an_empty_one(tmp_path, capsys):
+    live = tmp_path / "live"  # as study live leaves it: a folder per session
+    for name in ("P01__study__pre__20261224-010101", "P01__study__anytime__20261224-010202"):
+        (live / name).mkdir(parents=True)
+        (live / name / "session.json").write_text("{}")
+    assert main(["export", str(live)]) == 2
+    assert (f"{live}: expected recorded sessions (.rrd or event tables), found a folder of 2 "
+            f"session or run folder(s) (P01__study__anytime__20261224-010202, "
+            f"P01__study__pre__20261224-010101); give them, e.g. {live}/P01__*/") in \
+        capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["export", str(tmp_path / "empty")]) == 2
+    assert "found none" in capsys.readouterr().err
+
+
 def test_locate_finds_the_first_recorded_session_of_a_run(recorded):
     _, folder = recorded
     files = locate(folder)

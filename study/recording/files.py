@@ -97,6 +97,13 @@ def locate(path: Path, session: str | None = None) -> SessionFiles:
                                  f"{', '.join(recorded) or 'none'}")
         return _files_in(folder, session)
     if not recorded:
+        inner = sorted(p.name for p in folder.iterdir()
+                       if p.is_dir() and ((p / "session.json").is_file() or is_run_folder(p)))
+        if inner:  # (study live's folder holds a folder per session: the sessions are in them)
+            raise RunFolderError(f"{path}: expected recorded sessions (.rrd or event tables), "
+                                 f"found a folder of {len(inner)} session or run folder(s) "
+                                 f"({', '.join(inner[:3])}{' ...' if len(inner) > 3 else ''}); "
+                                 f"give them, e.g. {path / (inner[0].split('__')[0] + '__*')}/")
         raise RunFolderError(f"{path}: expected recorded sessions (.rrd or event tables), "
                              f"found none")
     files = _files_in(folder, recorded[0])
@@ -261,9 +268,19 @@ def _problems_counted(ends: int, trials: int, word: str) -> str:
 
 
 def session_status(files: SessionFiles) -> str:
-    """One line on how far the session's record goes."""
+    """One line on how far the session's record goes (from its event table; from its Rerun
+    recording when it has no table, or one that cannot be read)."""
+    damaged = ""
     if files.events is not None:
-        log = read_events(files.events)
+        try:
+            log = read_events(files.events)
+        except RunFolderError as exc:
+            if files.rrd is None:
+                raise
+            # (the recording is whole or readable on its own: a damaged table beside it must
+            # not make it unviewable)
+            damaged = f" (its event table is not readable - {exc} - so this is from the .rrd)"
+    if files.events is not None and not damaged:
         ends = log.table.filter(pc.equal(log.table.column("kind"), "problem_end"))
         trials = pc.sum(pc.equal(ends.column("detail"), "teach")).as_py() or 0
         steps = log.count("step")
@@ -284,9 +301,9 @@ def session_status(files: SessionFiles) -> str:
     ends = summary.events.get("problem_end", 0)
     if summary.complete:
         return (f"{files.name}: {_problems_counted(ends, summary.trials, 'problems')}; the "
-                f"session ended normally")
+                f"session ended normally{damaged}")
     return (f"{files.name}: the session was cut short - its recording holds "
-            f"{_problems_counted(ends, summary.trials, 'finished problem(s)')}")
+            f"{_problems_counted(ends, summary.trials, 'finished problem(s)')}{damaged}")
 
 
 def viewer_command() -> list[str]:

@@ -96,6 +96,10 @@ def read_events(path: Path) -> EventLog:
     if not path.is_file():
         raise RunFolderError(f"{path}: expected an event table, found no such file")
     if path.stat().st_size == 0:
+        if path.suffix == ".parquet":  # (written whole at a session's end, or not at all)
+            raise RunFolderError(f"{path}: an empty file, where an event table was expected "
+                                 f"(one is written whole: this one was emptied, or copied in "
+                                 f"part)")
         raise RunFolderError(f"{path}: an empty file: the session recorded nothing before it "
                              f"stopped")
     with open(path, "rb") as file:
