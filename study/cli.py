@@ -376,6 +376,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
     protocol = load_protocol(args.protocol)
     if not 0 < args.speed < math.inf:  # (NaN fails both; an endless speed has no real time)
         raise StudyError(f"--speed: expected a finite number > 0, found {args.speed}")
+    _check_live_out(args.out)
     from study.live.app import participant_order
 
     order = participant_order(protocol, args.participant, args.from_part)
@@ -407,6 +408,20 @@ def _cmd_live(args: argparse.Namespace) -> int:
     if interrupted is not None:
         raise interrupted  # (said as every interrupted command says it)
     return 0
+
+
+def _check_live_out(out: Path) -> None:
+    """Refuse an ``--out`` that cannot take session folders before the person starts (not
+    after their first instruction screen), and one that is a recorded session or run itself
+    (its sessions would be nested in another's record)."""
+    from study.recording.files import is_run_folder
+
+    if out.exists() and not out.is_dir():
+        raise StudyError(f"--out {out}: expected a folder to hold the session folders, found a "
+                         f"file")
+    if out.is_dir() and ((out / "session.json").is_file() or is_run_folder(out)):
+        raise StudyError(f"--out {out}: expected a folder to hold the session folders, found a "
+                         f"recorded session's or run's own folder (give the folder it is in)")
 
 
 def live_ended_early(protocol: str, participant: str, from_part: int, parts: int,

@@ -273,6 +273,29 @@ def test_the_live_command_runs_until_the_person_quits(tmp_path, capsys):
            "found 3" in said.err and "parts in order" not in said.out
 
 
+def test_an_out_that_cannot_hold_session_folders_is_refused_before_the_window(tmp_path,
+                                                                           capsys):
+    path = tmp_path / "p.toml"
+    path.write_text('name = "p"\nproblems = 2\n[[conditions]]\nname = "a"\n')
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    session = tmp_path / "P02__p__a__20261224-010101"  # another participant's session
+    session.mkdir()
+    (session / "session.json").write_text("{}")
+    for out, found in ((afile, "found a file"),
+                       (session, "found a recorded session's or run's own folder")):
+        pygame.init()  # (a window that opened anyway closes at once, and the test fails)
+        pygame.event.post(pygame.event.Event(pygame.QUIT))
+        code = main(["live", str(path), "--participant", "P1", "--out", str(out)])
+        pygame.event.clear()
+        assert code == 2
+        said = capsys.readouterr()
+        assert f"--out {out}: expected a folder to hold the session folders, {found}" in \
+            said.err
+        assert "parts in order" not in said.out  # (before anything starts)
+    assert sorted(p.name for p in session.iterdir()) == ["session.json"]
+
+
 def test_a_run_that_ended_early_says_how_to_go_on(tmp_path):
     def session(name: str, status: str) -> Path:
         folder = tmp_path / name
