@@ -473,6 +473,20 @@ def test_a_folder_of_session_folders_is_told_from_an_empty_one(tmp_path, capsys)
     assert "found none" in capsys.readouterr().err
 
 
+def test_a_miss_is_on_disk_as_soon_as_it_is_recorded(tmp_path):
+    # A participant who looks away misses requests with nothing taught in between: a session
+    # killed then lost the misses since the last answer (what calibration fits lapses from).
+    from study.recording.events import Recorder
+    from study.recording.table import JournalSink, read_events
+
+    journal = tmp_path / "s.events.arrows"
+    recorder = Recorder("s", [JournalSink(journal)], now=lambda: 1.0, flush_interval_s=0.0)
+    recorder.emit("request", request=1, trigger="empty_match_set", cell=3)
+    recorder.emit("miss", request=1, detail="unnoticed")
+    kinds = read_events(journal).table.column("kind").to_pylist()  # (as a kill leaves it)
+    assert kinds == ["request", "miss"]
+
+
 def test_locate_finds_the_first_recorded_session_of_a_run(recorded):
     _, folder = recorded
     files = locate(folder)

@@ -115,8 +115,12 @@ _NO_FIELDS: dict[str, Any] = {}
 _EVENT_SLOTS = 8
 #: Kinds that only a ``full`` recorder keeps.
 FULL_ONLY = frozenset({"step", "problem_end", "mode", "metric"})
-#: Kinds after which the recorder flushes (teaching events and problem ends).
-FLUSH_AFTER = frozenset({"taught", "answer", "intervention", "problem_end"})
+#: Kinds after which the recorder flushes: teaching events and problem ends, and what a person
+#: does or fails to do between them - requests and their misses, inputs, pauses (a participant
+#: looking away may miss requests for minutes with nothing taught: a kill then lost the very
+#: misses calibration fits lapses from). At a person's pace these are seconds apart.
+FLUSH_AFTER = frozenset({"taught", "answer", "intervention", "problem_end", "request", "miss",
+                         "input", "control"})
 
 Detail = Literal["full", "interactions"]
 
