@@ -384,6 +384,12 @@ def _cmd_live(args: argparse.Namespace) -> int:
         # (a block of watching only can be meant - a baseline - but is easily a wrong file)
         print(f"study: note: no condition of '{protocol.name}' asks the person to teach: they "
               f"watch the robot learn alone, then answer the questionnaire", file=sys.stderr)
+    earlier = sorted(p.name for p in args.out.glob(f"{glob.escape(args.participant)}__*")
+                     if p.is_dir()) if args.out.is_dir() else []
+    if earlier:  # (a participant ID given twice by mistake would mix two people's sessions)
+        print(f"study: note: {args.out} already holds {len(earlier)} session(s) of participant "
+              f"{args.participant} ({earlier[-1]}{', ...' if len(earlier) > 1 else ''}); this "
+              f"run's go beside them", file=sys.stderr)
     names = ", ".join(protocol.conditions[i].name for i in order)
     print(f"participant {args.participant}: parts in order {names}"
           + (f" (from part {args.from_part})" if args.from_part != 1 else ""))

@@ -296,6 +296,24 @@ def test_an_out_that_cannot_hold_session_folders_is_refused_before_the_window(tm
     assert sorted(p.name for p in session.iterdir()) == ["session.json"]
 
 
+def test_a_participant_with_sessions_in_the_folder_already_is_noted(tmp_path, capsys):
+    path = tmp_path / "p.toml"
+    path.write_text('name = "p"\nproblems = 2\n[[conditions]]\nname = "a"\n')
+    live = tmp_path / "live"
+    (live / "P1__p__a__20261224-010101").mkdir(parents=True)
+    (live / "P10__p__a__20261224-010101").mkdir()  # (another participant: P10 is not P1)
+    pygame.init()
+    pygame.event.post(pygame.event.Event(pygame.QUIT))  # (the person quits at once)
+    assert main(["live", str(path), "--participant", "P1", "--out", str(live)]) == 0
+    err = capsys.readouterr().err
+    assert (f"study: note: {live} already holds 1 session(s) of participant P1 "
+            f"(P1__p__a__20261224-010101); this run's go beside them") in err, err
+    pygame.init()
+    pygame.event.post(pygame.event.Event(pygame.QUIT))
+    assert main(["live", str(path), "--participant", "P2", "--out", str(live)]) == 0
+    assert "already holds" not in capsys.readouterr().err
+
+
 def test_a_run_that_ended_early_says_how_to_go_on(tmp_path):
     def session(name: str, status: str) -> Path:
         folder = tmp_path / name
