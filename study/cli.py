@@ -320,7 +320,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from study.recording.files import locate, open_viewer, read_rrd, screenshot, session_status
+    from study.recording.files import (locate, open_viewer, read_rrd, recording_differs,
+                                       screenshot, session_status)
 
     if args.screenshot is not None and args.screenshot.suffix.lower() != ".png":
         # (the viewer writes PNG only, and fails late, leaving an empty file, on other names)
@@ -334,6 +335,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
                          f"condition - and none with [recording] rerun = false)")
     print(session_status(files))
     summary = read_rrd(files.rrd)
+    differs = recording_differs(files, summary)
+    if differs:  # (what is opened is the .rrd: the line above is of the table)
+        print(differs)
     if summary.truncated:
         after_end = " after the session's end" if summary.complete else ""
         print(f"its recording was cut mid-write{after_end}: "

@@ -487,6 +487,23 @@ def test_a_miss_is_on_disk_as_soon_as_it_is_recorded(tmp_path):
     assert kinds == ["request", "miss"]
 
 
+def test_a_check_says_where_the_recording_and_the_table_differ(recorded, tmp_path, capsys):
+    _, folder = recorded
+    copy = tmp_path / "run"
+    shutil.copytree(folder, copy)
+    assert main(["replay", str(copy), "--session", "anytime__000", "--check"]) == 0
+    assert "differ" not in capsys.readouterr().out  # (one session's two logs agree)
+    # another session's recording under this one's name: --check summarised the table only
+    other = tmp_path / "other"
+    build_session(anytime(), 1, run_seed=4, problems=30,
+                  plan=RecordingPlan.full(other, "x", flush_interval_s=0.0)).run()
+    shutil.copy(other / "x.rrd", copy / "anytime__000.rrd")
+    assert main(["replay", str(copy), "--session", "anytime__000", "--check"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"its recording and its event table differ: \d+ steps in the \.rrd, \d+ in "
+                     r"the table", out), out
+
+
 def test_locate_finds_the_first_recorded_session_of_a_run(recorded):
     _, folder = recorded
     files = locate(folder)

@@ -306,6 +306,27 @@ def session_status(files: SessionFiles) -> str:
             f"{_problems_counted(ends, summary.trials, 'finished problem(s)')}{damaged}")
 
 
+def recording_differs(files: SessionFiles, summary: RrdSummary) -> str | None:
+    """How the session's Rerun recording differs from its event table in steps and problem
+    ends, in words (None: the same counts, or no readable table to compare with). A session
+    killed mid-write leaves them at most a problem apart; more says the two are not of one
+    session's recording."""
+    if files.events is None:
+        return None
+    try:
+        log = read_events(files.events)
+    except RunFolderError:
+        return None  # (said by session_status)
+    counts = [(kind, summary.events.get(kind, 0), log.count(kind))
+              for kind in ("step", "problem_end")]
+    if all(in_rrd == in_table for _, in_rrd, in_table in counts):
+        return None
+    said = {"step": "steps", "problem_end": "problem ends"}
+    return ("its recording and its event table differ: " + "; ".join(
+        f"{in_rrd} {said[kind]} in the .rrd, {in_table} in the table"
+        for kind, in_rrd, in_table in counts if in_rrd != in_table))
+
+
 def viewer_command() -> list[str]:
     """How to start the Rerun viewer installed with the package."""
     beside = Path(sys.executable).parent / "rerun"
