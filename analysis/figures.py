@@ -59,6 +59,11 @@ def _colors(n: int):
     return plt.cm.viridis(np.linspace(0.0, 0.85, max(n, 1)))
 
 
+#: The problem axis: pre-teaching's trials come before problem 0; passive and anytime teaching
+#: teach within the problems (so "counted from the end of teaching" held for pre-teaching only).
+PROBLEM_AXIS = "problem (explore and exploit; pre-teaching's trials come before problem 0)"
+
+
 def steps_to_food(run: Run, path: Path, optimum: float | None) -> Path:
     """Figure 6: steps to food on exploit problems (moving average of 50), whole run and start."""
     fig, axes = plt.subplots(1, 2, figsize=(13, 5), gridspec_kw={"width_ratios": [3, 2]})
@@ -66,13 +71,16 @@ def steps_to_food(run: Run, path: Path, optimum: float | None) -> Path:
         curve = band(exploit_curve(run.problems, condition, "steps"))
         for ax in axes:
             _plot_band(ax, curve, condition, color)
-    for ax, (title, right) in zip(axes, (("whole run", None), ("first 1000 problems", 1000))):
+    # the start, zoomed: the first 1000 problems of a long run, a fifth of a shorter one (of 300
+    # problems a panel of 1000 was two-thirds empty)
+    start = min(1000, max(100, run.protocol.problems // 5))
+    for ax, (title, right) in zip(axes, (("whole run", None), (f"first {start} problems", start))):
         if optimum is not None:
             if ax.get_lines():
                 ax.set_ylim(bottom=optimum * 0.85)
             ax.axhline(optimum, color="black", ls=":", lw=1, label=f"optimum {optimum:.4g}")
         _log_axis(ax, (1.5, 1.75, 2, 2.5, 3, 4, 5, 7, 10, 15, 20, 30, 50))
-        ax.set_xlabel("problem (explore and exploit, counted from the end of teaching)")
+        ax.set_xlabel(PROBLEM_AXIS)
         ax.set_ylabel(f"steps to food (moving average of {WINDOW} exploit problems)")
         ax.set_title(f"Steps to food, {title}")
         if right:
@@ -93,7 +101,7 @@ def system_error(run: Run, path: Path) -> Path:
     if np.isfinite(lowest):
         ax.set_ylim(bottom=lowest / 2)  # a band reaching 0 would stretch a log axis to nothing
     _log_axis(ax, (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0))
-    ax.set_xlabel("problem (explore and exploit, counted from the end of teaching)")
+    ax.set_xlabel(PROBLEM_AXIS)
     ax.set_ylabel(f"system error (share of the 1000 payoff range,\nmoving average of {WINDOW} "
                   f"exploit problems)")
     ax.set_title(f"{run.protocol.name}: system error, mean over experiments, 95% band")
@@ -113,7 +121,7 @@ def taught_spread(run: Run, path: Path, conditions: list[str]) -> Path:
             curve = band(thinned * 100.0)
             _plot_band(ax, curve, condition, color)
         ax.set_ylim(0, 100)
-        ax.set_xlabel("problem (counted from the end of teaching)")
+        ax.set_xlabel(PROBLEM_AXIS)
         ax.set_title(f"Taught and taught-descended, by {title}")
     axes[0].set_ylabel("share of the population (%)")
     _legend(axes[0], "lower right")

@@ -198,7 +198,7 @@ def band(matrix: pd.DataFrame) -> Band:
         mean = np.nanmean(values, axis=1)
         sd = (np.nanstd(values, axis=1, ddof=1) if values.shape[1] > 1
               else np.full(len(mean), np.nan))
-    t = np.array([t_quantile_975(int(n) - 1) for n in count])
+    t = t_quantile_975(count - 1)
     half = t * sd / np.sqrt(np.maximum(count, 1))
     return Band(x=matrix.index.to_numpy(), mean=mean, low=mean - half, high=mean + half,
                 experiments=int(values.shape[1]))

@@ -190,6 +190,7 @@ def clock_curves(run: Run, table: pd.DataFrame, path: Path, minutes: float = 120
     grid = np.arange(0.0, minutes + BIN_MINUTES, BIN_MINUTES)
     fig, axes = plt.subplots(1, len(teachers), figsize=(6.5 * len(teachers), 5), sharey=True,
                              squeeze=False)
+    highest = 30.0  # (the top of the axis: early bins of a slow condition go far above)
     for ax, teacher in zip(axes[0], teachers):
         budget = clock_budget(table, teacher)
         chosen = table[(table["timing"] == "none")
@@ -201,6 +202,7 @@ def clock_curves(run: Run, table: pd.DataFrame, path: Path, minutes: float = 120
                 label = row.condition
             curve = band(_clock_matrix(run.problems, row.condition, grid))
             figures._plot_band(ax, curve, label, TIMING_COLORS[row.timing])
+            highest = max(highest, float(np.nanmax(curve.mean, initial=0.0)) * 1.15)
         # when this teacher's time runs out (conditions may differ; never, for an endless one);
         # the policy may let them go sooner (the report's "teacher's part" ends there)
         leaves = sorted({a for a in chosen.loc[chosen["timing"] != "none", "available_s"]
@@ -211,10 +213,11 @@ def clock_curves(run: Run, table: pd.DataFrame, path: Path, minutes: float = 120
         ax.set_xlabel("session clock (simulated minutes)")
         ax.set_title(f"teacher: {teacher}, budget {budget}")
         ax.set_xlim(0, minutes)
-        ax.set_ylim(1.4, 30)
-        figures._log_axis(ax, (1.5, 2, 2.5, 3, 4, 5, 7, 10, 15, 20, 30))
         figures._legend(ax, "upper right")
-    axes[0][0].set_ylabel(f"steps to food (exploit problems ending in each "
+    for ax in axes[0]:  # (shared: the same top for every panel)
+        ax.set_ylim(1.4, highest)
+        figures._log_axis(ax, (1.5, 2, 2.5, 3, 4, 5, 7, 10, 15, 20, 30, 50))
+    axes[0][0].set_ylabel(f"steps to food\n(exploit problems ending in each "
                           f"{BIN_MINUTES:g}-minute bin)")
     fig.suptitle(f"{run.protocol.name}: learning on the session clock, mean over experiments, "
                  f"95% band", fontsize=12)
@@ -331,9 +334,10 @@ def section(run: Run, load: pd.DataFrame, out: Path, target_steps: float | None
     lines = ["## The timing of teaching and the teacher's load", "",
              "Per condition, means over experiments. Early: steps to food over the first "
              f"{WINDOW} exploit problems; teacher's part: exploit problems that ended before the "
-             "teacher left (their time up, the trials done or the budget used); physical: share of the teacher's available time spent "
-             "operating; early, untaught problems: the same window without the exploit problems "
-             "the teacher taught in (passive and anytime teaching teach inside them); mental: "
+             "teacher left (their time up, the trials done or the budget used); physical: share "
+             "of the teacher's available time spent operating; early, untaught problems: the "
+             "same window without the exploit problems the teacher taught in (passive and "
+             "anytime teaching teach inside them); mental: "
              "share spent vigilant (watching or responding while needed) or "
              f"waiting; index: {_weights_words(table)} (docs/load-model.md). Latency: request "
              "to answer (passive) or wrong move seen to intervention (anytime).", "",

@@ -320,8 +320,14 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from study.recording.files import (locate, open_viewer, read_rrd, recording_differs,
-                                       screenshot, session_status)
+    from study.recording.files import (
+        locate,
+        open_viewer,
+        read_rrd,
+        recording_differs,
+        screenshot,
+        session_status,
+    )
 
     if args.screenshot is not None and args.screenshot.suffix.lower() != ".png":
         # (the viewer writes PNG only, and fails late, leaving an empty file, on other names)

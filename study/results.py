@@ -100,14 +100,15 @@ def read_table(path: Path) -> pd.DataFrame:
     return pq.read_table(path).to_pandas()
 
 
-def t_quantile_975(dof: int) -> float:
-    """Student's t 97.5% quantile (two-sided 95% intervals): every interval the summary and
-    the analysis give uses this one."""
-    if dof < 1:
-        return math.nan
+def t_quantile_975(dof):
+    """Student's t 97.5% quantile (two-sided 95% intervals) for ``dof`` degrees of freedom, an
+    integer or an array of them (NaN below 1): every interval the summary and the analysis
+    give uses this one."""
     from scipy import stats  # (only where an interval is made: a session never needs it)
 
-    return float(stats.t.ppf(0.975, dof))
+    dof = np.asarray(dof, dtype=np.float64)
+    quantile = np.where(dof >= 1, stats.t.ppf(0.975, np.maximum(dof, 1.0)), np.nan)
+    return float(quantile) if quantile.ndim == 0 else quantile
 
 
 def mean_ci95(values) -> tuple[float, float]:

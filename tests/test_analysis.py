@@ -436,6 +436,20 @@ def test_the_clock_figure_draws_each_conditions_leaving_and_tells_alike_ones_apa
                      if line.get_linestyle() == "--" and len(set(line.get_xdata())) == 1})
     assert leaves == [5.0, 10.0]  # (600 s and 300 s; none for the endless one)
     assert ax.get_title() == "teacher: steady, budget 20"
+    # the axis reaches over the highest curve (it stopped at 30 steps, hiding early bins): a
+    # condition made slow at its start, 40 steps a problem in its first minutes
+    slow = run.problems.copy()
+    slow.loc[(slow["condition"] == "none") & (slow["end_s"] < 600), "steps"] = 40
+    drawn.clear()
+    T.clock_curves(dataclasses.replace(run, problems=slow), table, tmp_path / "slow.png")
+    (ax,) = drawn[0].axes
+    highest = max(np.nanmax(line.get_ydata()) for line in ax.lines if len(line.get_ydata()) > 2)
+    assert highest == pytest.approx(40.0) and ax.get_ylim()[1] >= highest
+    # the start of a 300-problem run is its first 100 problems, not an empty 1000
+    drawn.clear()
+    figures.steps_to_food(run, tmp_path / "fig6.png", optimum=None)
+    assert drawn[0].axes[1].get_title() == "Steps to food, first 100 problems"
+    assert drawn[0].axes[1].get_xlim() == (0.0, 100.0)
 
 
 def test_a_timing_run_gets_clock_load_and_pareto_figures(timing_run):
