@@ -71,8 +71,8 @@ def steps_to_food(run: Run, path: Path, optimum: float | None) -> Path:
         curve = band(exploit_curve(run.problems, condition, "steps"))
         for ax in axes:
             _plot_band(ax, curve, condition, color)
-    # the start, zoomed: the first 1000 problems of a long run, a fifth of a shorter one (of 300
-    # problems a panel of 1000 was two-thirds empty)
+    # the start, zoomed: the first 1000 problems of a run of 5000 or more, a fifth of one of
+    # 500-5000, 100 of a shorter one (a 300-problem run's panel of 1000 was two-thirds empty)
     start = min(1000, max(100, run.protocol.problems // 5))
     for ax, (title, right) in zip(axes, (("whole run", None), (f"first {start} problems", start))):
         if optimum is not None:

@@ -36,7 +36,8 @@ class Analysis:
     figures: list[Path]
     claims: list[C.Claim]
     cut_short: str | None = None
-    """How much of a run cut short the analysis covers (None: the whole run)."""
+    """How much of a run cut short - or with failed sessions - the analysis covers (None: the
+    whole run)."""
 
 
 def analyze(run_folder: Path, out: Path | None = None,

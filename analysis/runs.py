@@ -21,7 +21,7 @@ from study.protocol import Protocol
 from study.recording.files import live_session_status
 from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, read_events
 from study.results import PROBLEM_SCHEMA, t_quantile_975
-from study.sweep import read_record, stored_protocol
+from study.sweep import CUT_FOLDER, read_record, stored_protocol
 
 #: Moving-average window of the literature's learning curves (exploit problems).
 WINDOW = 50
@@ -85,8 +85,7 @@ def load_run(folder: Path) -> Run:
         # session cut short left a journal, whose problem_end events give its finished problems
         sessions = folder / "sessions"
         parts = [_read(p) for p in sorted(sessions.glob("*.parquet")) if p.name.count(".") == 1]
-        parts += [cut_session_problems(p)
-                  for p in sorted(sessions.glob(f"*{JOURNAL_SUFFIX}"))]
+        parts += [cut_session_problems(p) for p in cut_journals(sessions)]
         live_journal = folder / f"session{JOURNAL_SUFFIX}"  # a live session's folder
         if live_journal.is_file():
             parts.append(cut_session_problems(live_journal))
@@ -111,17 +110,29 @@ def load_run(folder: Path) -> Run:
                complete=complete, load=load)
 
 
+def cut_journals(sessions: Path) -> list[Path]:
+    """The journals of a run's sessions cut short: in ``sessions/``, or where a resume keeps
+    them until the session is whole (``sessions/cut/``); of two of one session the longer (the
+    one that got further: a resume cut in turn may have recorded less)."""
+    longest: dict[str, Path] = {}
+    for journal in [*sessions.glob(f"*{JOURNAL_SUFFIX}"),
+                    *(sessions / CUT_FOLDER).glob(f"*{JOURNAL_SUFFIX}")]:
+        name = journal.name.removesuffix(JOURNAL_SUFFIX)
+        if name not in longest or journal.stat().st_size > longest[name].stat().st_size:
+            longest[name] = journal
+    return [longest[name] for name in sorted(longest)]
+
+
 def teacher_left_times(folder: Path) -> dict[tuple[str, int], float]:
     """The ``teacher_gone`` times of the sessions recorded in a run folder (see
     :attr:`Run.teacher_left`): from its event table, or for a run cut short from its sessions'
-    tables and journals, or a live session's own."""
+    tables and journals, or a live session's own (one that cannot be read is left out)."""
     combined = folder / "events.parquet"
     if combined.is_file():
         paths = [combined]
     else:
         sessions = folder / "sessions"
-        paths = sorted(sessions.glob(f"*{TABLE_SUFFIX}")) + sorted(
-            sessions.glob(f"*{JOURNAL_SUFFIX}"))
+        paths = sorted(sessions.glob(f"*{TABLE_SUFFIX}")) + cut_journals(sessions)
         paths += [path for path in (folder / f"session{TABLE_SUFFIX}",
                                     folder / f"session{JOURNAL_SUFFIX}") if path.is_file()]
     left: dict[tuple[str, int], float] = {}
@@ -130,10 +141,13 @@ def teacher_left_times(folder: Path) -> dict[tuple[str, int], float]:
             try:
                 table = pq.read_table(path, columns=["session", "kind", "sim_time"],
                                       filters=[("kind", "==", "teacher_gone")])
-            except Exception as exc:  # pyarrow raises several types for a damaged file
-                raise RunFolderError(f"{path}: not a readable event table ({exc})") from None
+            except Exception:  # (damaged: its session's part ends at available_s, as unknown)
+                continue
         else:
-            table = read_events(path).table.select(["session", "kind", "sim_time"])
+            try:
+                table = read_events(path).table.select(["session", "kind", "sim_time"])
+            except RunFolderError:
+                continue
         gone = table.to_pandas()
         for session, time in zip(gone.loc[gone["kind"] == "teacher_gone", "session"],
                                  gone.loc[gone["kind"] == "teacher_gone", "sim_time"]):

@@ -216,7 +216,7 @@ def clock_curves(run: Run, table: pd.DataFrame, path: Path, minutes: float = 120
         figures._legend(ax, "upper right")
     for ax in axes[0]:  # (shared: the same top for every panel)
         ax.set_ylim(1.4, highest)
-        figures._log_axis(ax, (1.5, 2, 2.5, 3, 4, 5, 7, 10, 15, 20, 30, 50))
+        figures._log_axis(ax, (1.5, 2, 2.5, 3, 4, 5, 7, 10, 15, 20, 30, 50, 70, 100))
     axes[0][0].set_ylabel(f"steps to food\n(exploit problems ending in each "
                           f"{BIN_MINUTES:g}-minute bin)")
     fig.suptitle(f"{run.protocol.name}: learning on the session clock, mean over experiments, "
@@ -261,7 +261,8 @@ def load_vs_performance(table: pd.DataFrame, path: Path, title: str) -> Path:
     handles += [plt.Line2D([], [], color="grey", marker=m, ls="", label=f"teacher: {t}")
                 for t, m in markers.items()]
     axes[1].legend(handles=handles, loc="upper right")
-    fig.suptitle(f"{title} (numbers: budget; bars: 95% CI over experiments)", fontsize=12)
+    fig.suptitle(f"{title} (labels: budget, or the condition where budgets coincide; bars: 95% "
+                 f"CI over experiments)", fontsize=12)
     return figures._save(fig, path)
 
 

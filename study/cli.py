@@ -15,6 +15,7 @@ import re
 import select
 import signal
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from study.errors import ConfigError, StudyError, os_error_text, study_hint, traceback_wanted
@@ -396,7 +397,9 @@ def _cmd_live(args: argparse.Namespace) -> int:
               f"watch the robot learn alone, then answer the questionnaire", file=sys.stderr)
     earlier = sorted(p.name for p in args.out.glob(f"{glob.escape(args.participant)}__*")
                      if p.is_dir()) if args.out.is_dir() else []
-    if earlier:  # (a participant ID given twice by mistake would mix two people's sessions)
+    if earlier and args.from_part == 1:
+        # (a participant ID given twice by mistake would mix two people's sessions; going on
+        # with --from-part, the earlier parts are meant to be there)
         print(f"study: note: {args.out} already holds {len(earlier)} session(s) of participant "
               f"{args.participant} ({earlier[-1]}{', ...' if len(earlier) > 1 else ''}); this "
               f"run's go beside them", file=sys.stderr)
@@ -416,7 +419,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
     # (the command that goes on repeats where the sessions go and at what speed: without them
     # a participant's parts would land in two folders)
     repeated = ([] if args.out == Path("live") else ["--out", str(args.out)]) + (
-        [] if args.speed == 1.0 else ["--speed", f"{args.speed:g}"])
+        [] if args.speed == 1.0 else ["--speed", repr(args.speed)])  # (not rounded)
     ended = live_ended_early(args.protocol, args.participant, args.from_part, len(order),
                              folders, repeated)
     if ended:
@@ -441,7 +444,7 @@ def _check_live_out(out: Path) -> None:
 
 
 def live_ended_early(protocol: str, participant: str, from_part: int, parts: int,
-                     folders: list[Path], repeated: list[str] = ()) -> str | None:
+                     folders: list[Path], repeated: Sequence[str] = ()) -> str | None:
     """Where a live run that ended early (the person quit) ended, and the command that goes
     on from there (with the options ``repeated``); None for a run that did all its parts."""
     from study.recording.files import live_session_status

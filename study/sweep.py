@@ -62,7 +62,7 @@ from study.errors import (
 )
 from study.protocol import Protocol, dump_protocol, load_protocol
 from study.recording.files import is_run_folder
-from study.recording.table import in_order
+from study.recording.table import JOURNAL_SUFFIX, in_order
 from study.results import (
     LOAD_SCHEMA,
     format_summary,
@@ -584,7 +584,10 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
             " ..." if len(damaged) > 5 else "")
         print(f"{protocol.name}: {len(damaged)} finished session(s) with an unreadable table, "
               f"run again: {names}", file=sys.stderr)
-    cut = _keep_cut_recordings(folder, [job_name(protocol, job) for job in todo])
+    # (a finished session whose table is damaged is run again too, but it was not cut short:
+    # its recording is whole, and the new run writes the same)
+    cut = _keep_cut_recordings(folder, [job_name(protocol, job) for job in todo
+                                        if job not in damaged])
     if cut and progress:
         print(f"{protocol.name}: {len(cut)} session(s) cut short run again from their start; "
               f"what they recorded is kept in {folder / 'sessions' / CUT_FOLDER} until they "
@@ -714,7 +717,7 @@ def _write_session(folder: Path, protocol: Protocol, job: Job, tables: dict) -> 
         write_bytes_atomic(folder / "sessions" / name, content)
     for table in TABLES:
         write_atomic(tables[table], session_path(folder, protocol, job, table))
-    journal = session_path(folder, protocol, job, "events").with_suffix(".arrows")
+    journal = folder / "sessions" / f"{job_name(protocol, job)}{JOURNAL_SUFFIX}"
     journal.unlink(missing_ok=True)  # its Parquet table now stands for it
     for earlier in _cut_copies(folder, job_name(protocol, job)):  # (the whole one holds them)
         earlier.unlink(missing_ok=True)
@@ -725,9 +728,16 @@ def _write_session(folder: Path, protocol: Protocol, job: Job, tables: dict) -> 
 CUT_FOLDER = "cut"
 
 
+#: The files of a session's recording that a resume keeps when the session was cut short.
+_RECORDING_SUFFIXES = (JOURNAL_SUFFIX, ".rrd")
+
+
+def _recording_files(folder: Path, name: str) -> list[Path]:
+    return [folder / f"{name}{suffix}" for suffix in _RECORDING_SUFFIXES]
+
+
 def _cut_copies(folder: Path, name: str) -> list[Path]:
-    aside = folder / "sessions" / CUT_FOLDER
-    return [aside / f"{name}{suffix}" for suffix in (".events.arrows", ".rrd")]
+    return _recording_files(folder / "sessions" / CUT_FOLDER, name)
 
 
 def _keep_cut_recordings(folder: Path, names: list[str]) -> list[str]:
@@ -736,13 +746,13 @@ def _keep_cut_recordings(folder: Path, names: list[str]) -> list[str]:
 
     A resume runs a cut session again from its start, which would write over what it recorded:
     the new run records the same (the same seeds), but may be cut sooner. Of two cut recordings
-    of one session the longer is kept; both go once the session is whole.
+    of one session the longer is kept; both go once the session is whole. (``study analyze``
+    reads the longer journal of the two places, so a resume cut before the session ran again
+    hides nothing.)
     """
     kept = []
     for name in names:
-        present = [folder / "sessions" / f"{name}{suffix}" for suffix in (".events.arrows",
-                                                                            ".rrd")]
-        present = [path for path in present if path.exists()]
+        present = [path for path in _recording_files(folder / "sessions", name) if path.exists()]
         if not present:
             continue
         earlier = [path for path in _cut_copies(folder, name) if path.exists()]

@@ -298,7 +298,8 @@ def test_an_out_that_cannot_hold_session_folders_is_refused_before_the_window(tm
 
 def test_a_participant_with_sessions_in_the_folder_already_is_noted(tmp_path, capsys):
     path = tmp_path / "p.toml"
-    path.write_text('name = "p"\nproblems = 2\n[[conditions]]\nname = "a"\n')
+    path.write_text('name = "p"\nproblems = 2\n[[conditions]]\nname = "a"\n'
+                    '[[conditions]]\nname = "b"\n')
     live = tmp_path / "live"
     (live / "P1__p__a__20261224-010101").mkdir(parents=True)
     (live / "P10__p__a__20261224-010101").mkdir()  # (another participant: P10 is not P1)
@@ -311,6 +312,11 @@ def test_a_participant_with_sessions_in_the_folder_already_is_noted(tmp_path, ca
     pygame.init()
     pygame.event.post(pygame.event.Event(pygame.QUIT))
     assert main(["live", str(path), "--participant", "P2", "--out", str(live)]) == 0
+    assert "already holds" not in capsys.readouterr().err
+    pygame.init()  # going on with --from-part (as the command says to): the earlier are meant
+    pygame.event.post(pygame.event.Event(pygame.QUIT))
+    assert main(["live", str(path), "--participant", "P1", "--out", str(live),
+                 "--from-part", "2"]) == 0
     assert "already holds" not in capsys.readouterr().err
 
 

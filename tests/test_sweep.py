@@ -291,6 +291,27 @@ def test_a_resume_keeps_what_a_cut_session_recorded_until_it_is_whole(tmp_path, 
     assert (sessions / "a__000.events.parquet").is_file() and (sessions / "a__000.rrd").is_file()
 
 
+def test_a_cut_sessions_journal_kept_aside_by_a_resume_is_still_analysed(tmp_path):
+    # A resume moves a cut session's journal to sessions/cut/; stopped before the session ran
+    # again, the analysis must still find the problems it had finished.
+    from analysis.runs import load_run
+    from study.session import RecordingPlan, build_session
+
+    folder = tmp_path / "run"
+    protocol = small_protocol()
+    run_protocol(protocol, run_dir=folder, progress=False)
+    (folder / "problems.parquet").unlink()  # the run as if cut: a__000 unfinished
+    for table in ("", ".events", ".load"):
+        (folder / "sessions" / f"a__000{table}.parquet").unlink()
+    journal_home = tmp_path / "journal"  # a real journal of a__000 (the sweep removes its own)
+    build_session(protocol.conditions[0], 0, run_seed=protocol.seed, problems=protocol.problems,
+                  plan=RecordingPlan.full(journal_home, "a__000", rerun=False)).run()
+    (folder / "sessions" / "cut").mkdir()
+    shutil.copy(journal_home / "a__000.events.arrows", folder / "sessions" / "cut")
+    rows = load_run(folder).problems
+    assert len(rows[(rows["condition"] == "a") & (rows["experiment"] == 0)]) == 60
+
+
 def test_a_resume_from_the_folders_protocol_keeps_the_source_the_run_began_with(tmp_path):
     protocol_file = tmp_path / "mine.toml"
     protocol_file.write_text(dump_protocol(small_protocol()))

@@ -30,8 +30,9 @@ class RecordingConfig:
     rerun: bool = True
     """Full sessions also write a Rerun recording (``sessions/NAME.rrd``)."""
     flush_interval_s: float = 0.1
-    """Full sessions flush both logs after teaching events and problem ends, at most once per
-    this many wall-clock seconds; 0 flushes every time (live sessions always do)."""
+    """Full sessions flush both logs after the events of :data:`~study.recording.events.FLUSH_AFTER`
+    (teaching, problem ends, requests, misses, inputs, pauses), at most once per this many
+    wall-clock seconds; 0 flushes every time (live sessions always do)."""
 
     def __post_init__(self) -> None:
         if not self.flush_interval_s >= 0:

@@ -214,9 +214,10 @@ class Recorder:
     """Stamps events and passes them, in batches, to every sink.
 
     ``now`` reads the simulated clock; ``live`` adds the wall time. The session keeps
-    :attr:`step` and :attr:`problem` current. The recorder flushes to its sinks after teaching
-    events and problem ends, at most once per ``flush_interval_s`` of wall time (0: every time -
-    what live sessions use, so that a killed session keeps every finished problem).
+    :attr:`step` and :attr:`problem` current. The recorder flushes to its sinks after the events
+    of :data:`FLUSH_AFTER` (teaching, problem ends, requests, misses, inputs, pauses), at most
+    once per ``flush_interval_s`` of wall time (0: every time - what live sessions use, so that
+    a killed session keeps every finished problem and what the person did since).
     """
 
     def __init__(self, session: str, sinks: Sequence[Sink], now: Callable[[], float], *,

@@ -321,6 +321,9 @@ def recording_differs(files: SessionFiles, summary: RrdSummary) -> str | None:
               for kind in ("step", "problem_end")]
     if all(in_rrd == in_table for _, in_rrd, in_table in counts):
         return None
+    ends_apart = abs(counts[1][1] - counts[1][2])
+    if not (summary.complete and log.complete) and ends_apart <= 1:
+        return None  # (a session killed between its two logs' writes: as documented)
     said = {"step": "steps", "problem_end": "problem ends"}
     return ("its recording and its event table differ: " + "; ".join(
         f"{in_rrd} {said[kind]} in the .rrd, {in_table} in the table"
