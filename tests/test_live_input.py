@@ -253,6 +253,16 @@ def test_raw_and_weighted_tlx_by_hand():
     assert q.raw_tlx == pytest.approx((80 + 20 + 60 + 40 + 70 + 30) / 6)
     assert q.weights == dict(zip(SCALES, (5, 4, 3, 2, 1, 0)))
     assert q.weighted_tlx == pytest.approx((5 * 80 + 4 * 20 + 3 * 60 + 2 * 40 + 1 * 70) / 15)
+    # every pair was confirmed without a side chosen: each is said so, as unmoved scales are
+    assert q.answers()["unpicked"] == [" / ".join(pair) for pair in PAIRS]
+    again = Questionnaire(weighted=True)
+    again.apply(Command(Kind.CONFIRM))
+    again.apply(Command(Kind.MOVE, direction=2))  # E: the second side of the first pair
+    again.apply(Command(Kind.MOVE, direction=6))  # W: back to the first, chosen this time
+    for _ in PAIRS:
+        again.apply(Command(Kind.CONFIRM))
+    assert again.choices == q.choices and again.answers()["unpicked"] == [
+        " / ".join(pair) for pair in PAIRS[1:]]
 
 
 def test_the_questionnaire_is_driven_by_directions():

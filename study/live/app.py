@@ -633,6 +633,8 @@ class LiveSession:
         self.recorder.emit("questionnaire", detail="raw_tlx", value=answers["raw_tlx"])
         for scale in answers["unmoved"]:
             self.recorder.emit("questionnaire", detail=f"unmoved:{scale}", value=1.0)
+        for pair in answers["unpicked"] or ():
+            self.recorder.emit("questionnaire", detail=f"unpicked:{pair}", value=1.0)
         if answers["weighted_tlx"] is not None:
             for scale, weight in answers["weights"].items():
                 self.recorder.emit("questionnaire", detail=f"weight:{scale}", value=float(weight))

@@ -44,6 +44,10 @@ class Questionnaire:
     choice: int = 0  # 0 or 1: the side currently highlighted in the pair
     moved: set[str] = field(default_factory=set)
     """The scales the person set (moved at least once; the others stand at their start, 50)."""
+    picked: bool = False  # a side of the current pair was chosen (W/E), not only confirmed
+    unpicked: list[str] = field(default_factory=list)
+    """The pairs confirmed without a side chosen in them ("a / b"): the first side was taken,
+    which may be the person's answer or a pair passed over."""
 
     @property
     def done(self) -> bool:
@@ -68,10 +72,13 @@ class Questionnaire:
         elif self.stage == "pairs":
             if command.kind is Kind.MOVE and command.direction in (2, 6):
                 self.choice = 1 if command.direction == 2 else 0
+                self.picked = True
             elif command.kind is Kind.CONFIRM:
                 self.choices.append(PAIRS[self.pair][self.choice])
+                if not self.picked:
+                    self.unpicked.append(" / ".join(PAIRS[self.pair]))
                 self.pair += 1
-                self.choice = 0
+                self.choice, self.picked = 0, False
                 if self.pair == len(PAIRS):
                     self.stage = "done"
 
@@ -108,4 +115,5 @@ class Questionnaire:
         """Everything answered, for the session's record."""
         return {"ratings": dict(self.ratings), "raw_tlx": self.raw_tlx,
                 "weights": self.weights if self.weighted else None,
-                "weighted_tlx": self.weighted_tlx, "unmoved": self.unmoved}
+                "weighted_tlx": self.weighted_tlx, "unmoved": self.unmoved,
+                "unpicked": list(self.unpicked) if self.weighted else None}
