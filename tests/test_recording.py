@@ -504,6 +504,26 @@ def test_a_check_says_where_the_recording_and_the_table_differ(recorded, tmp_pat
                      r"the table", out), out
 
 
+@pytest.mark.parametrize(("ends_lost", "said"), [(1, False), (2, True)])
+def test_a_killed_sessions_logs_a_problem_apart_are_not_said_to_differ(recorded, tmp_path,
+                                                                       capsys, ends_lost, said):
+    # docs/recording.md: a session killed between its two logs' writes leaves them at most a
+    # problem apart; more than that is worth saying
+    result, folder = recorded
+    copy = tmp_path / "run"
+    copy.mkdir()
+    shutil.copy(folder / "anytime__000.rrd", copy)
+    events = in_order(result.events)
+    kinds = events.column("kind").to_pylist()
+    last_ends = [i for i, kind in enumerate(kinds) if kind == "problem_end"][-ends_lost]
+    cut = events.slice(0, last_ends)  # (the journal as a kill leaves it: no session_end)
+    with pa.OSFile(str(copy / "anytime__000.events.arrows"), "wb") as sink:
+        writer = pa.ipc.new_stream(sink, cut.schema)
+        writer.write_table(cut)
+    assert main(["replay", str(copy), "--check"]) == 0
+    assert ("its recording and its event table differ" in capsys.readouterr().out) is said
+
+
 def test_locate_finds_the_first_recorded_session_of_a_run(recorded):
     _, folder = recorded
     files = locate(folder)
