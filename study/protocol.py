@@ -184,10 +184,19 @@ class _Reader:
         where = f"{self.source}, line {line}" if line else self.source
         raise ProtocolError(f"{where}: {key_path}: {message}")
 
+    def table_or_name(self, cls: type) -> str:
+        """What a value of config ``cls`` may be written as, in words: a table, or for a kind
+        with named presets (teachers) also one of their names."""
+        if cls in self.presets:
+            word = self.preset_words.get(cls, cls.__name__)
+            names = ", ".join(f"'{name}'" for name in self.presets[cls]) or "none are defined"
+            return f"a table, or the name of a [{word}s.NAME] table ({names})"
+        return "a table"
+
     def build(self, cls: type, table: Any, key_path: str, base: Any = None) -> Any:
         """An instance of dataclass ``cls`` from a TOML table, over ``base`` if given."""
         if not isinstance(table, dict):
-            self.fail(key_path, f"expected a table, found {_describe(table)}")
+            self.fail(key_path, f"expected {self.table_or_name(cls)}, found {_describe(table)}")
         hints = typing.get_type_hints(cls)
         names = [f.name for f in dataclasses.fields(cls) if f.name != "source"]
         values: dict[str, Any] = {}
@@ -463,7 +472,7 @@ def _build_over(reader: _Reader, cls: type, table: Any, path: str, base: Any) ->
     ``teaching.teacher.kind`` keeps the protocol's other teacher settings.
     """
     if not isinstance(table, dict):
-        reader.fail(path, f"expected a table, found {_describe(table)}")
+        reader.fail(path, f"expected {reader.table_or_name(cls)}, found {_describe(table)}")
     names = {f.name for f in dataclasses.fields(cls)}
     nested = {}
     flat = {}

@@ -180,6 +180,14 @@ BAD = [
      "line 2: load.w_physical: expected a finite number >= 0, found inf"),
     ('[teaching.teacher.human]\nrt_median_s = inf\n[[conditions]]\nname = "a"\n',
      "line 2: teaching.teacher.human.rt_median_s: expected a finite number > 0, found inf"),
+    # a teacher is a table or a name: the message says both ways (it said "a table" only)
+    ('[teachers.anna]\nkind = "human"\n[[conditions]]\nname = "a"\n[conditions.teaching]\n'
+     'teacher = 5\n',
+     "line 6: conditions[0].teaching.teacher: expected a table, or the name of a "
+     "[teachers.NAME] table ('anna'), found an integer 5"),
+    ('[teaching]\nteacher = 5\n[[conditions]]\nname = "a"\n',
+     "line 2: teaching.teacher: expected a table, or the name of a [teachers.NAME] table (none "
+     "are defined), found an integer 5"),
 ]
 
 
