@@ -325,7 +325,6 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         locate,
         open_viewer,
         read_rrd,
-        recording_differs,
         screenshot,
         session_status,
     )
@@ -340,11 +339,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
                          f"found none (only the sessions [recording] full names record every "
                          f"step and a Rerun recording - by default experiment 0 of each "
                          f"condition - and none with [recording] rerun = false)")
-    print(session_status(files))
     summary = read_rrd(files.rrd)
-    differs = recording_differs(files, summary)
-    if differs:  # (what is opened is the .rrd: the line above is of the table)
-        print(differs)
+    # (what is opened is the .rrd: the status, of the table, says where the two differ)
+    print(session_status(files, summary))
     if summary.truncated:
         after_end = " after the session's end" if summary.complete else ""
         print(f"its recording was cut mid-write{after_end}: "

@@ -29,7 +29,7 @@ import pyarrow.compute as pc
 from study.atomic import is_stream, out_file, write_out
 from study.display import missing_display
 from study.errors import RunFolderError
-from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, read_events
+from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, EventLog, read_events
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -267,10 +267,13 @@ def _problems_counted(ends: int, trials: int, word: str) -> str:
     return f"{ends - trials} {word}" + (f" and {trials} teaching trial(s)" if trials else "")
 
 
-def session_status(files: SessionFiles) -> str:
-    """One line on how far the session's record goes (from its event table; from its Rerun
-    recording when it has no table, or one that cannot be read)."""
+def session_status(files: SessionFiles, summary: RrdSummary | None = None) -> str:
+    """How far the session's record goes, in a line: from its event table; from its Rerun
+    recording when it has no table, or one that cannot be read. With the recording's
+    ``summary`` (what a replay opens), a second line says where the two differ (see
+    :func:`_differs`); the table is read once for both."""
     damaged = ""
+    log = None
     if files.events is not None:
         try:
             log = read_events(files.events)
@@ -280,24 +283,13 @@ def session_status(files: SessionFiles) -> str:
             # (the recording is whole or readable on its own: a damaged table beside it must
             # not make it unviewable)
             damaged = f" (its event table is not readable - {exc} - so this is from the .rrd)"
-    if files.events is not None and not damaged:
-        ends = log.table.filter(pc.equal(log.table.column("kind"), "problem_end"))
-        trials = pc.sum(pc.equal(ends.column("detail"), "teach")).as_py() or 0
-        steps = log.count("step")
-        if ends.num_rows == 0 and steps == 0 and log.table.num_rows > 2:
-            # an interactions-detail session: its problems are in the run's problems table
-            kept = (f"{files.name}: the teacher's events only ({log.table.num_rows} events; "
-                    f"steps and problems are recorded in full sessions, see [recording])")
-            return f"{kept}; the session ended normally" if log.complete else \
-                f"{kept}; the session was cut short"
-        if log.complete:
-            return (f"{files.name}: {_problems_counted(ends.num_rows, trials, 'problems')}, "
-                    f"{steps} steps; the session ended normally")
-        return (f"{files.name}: the session was cut short - its record holds "
-                f"{_problems_counted(ends.num_rows, trials, 'finished problem(s)')} and "
-                f"{steps} step(s)")
-    summary = read_rrd(files.rrd)
-    summary.discard_copy()  # (only its counts are needed here)
+    if log is not None:
+        line = _table_status(files.name, log)
+        differs = _differs(log, summary) if summary is not None else None
+        return line if differs is None else f"{line}\n{differs}"
+    if summary is None:
+        summary = read_rrd(files.rrd)
+        summary.discard_copy()  # (only its counts are needed here)
     ends = summary.events.get("problem_end", 0)
     if summary.complete:
         return (f"{files.name}: {_problems_counted(ends, summary.trials, 'problems')}; the "
@@ -306,17 +298,28 @@ def session_status(files: SessionFiles) -> str:
             f"{_problems_counted(ends, summary.trials, 'finished problem(s)')}{damaged}")
 
 
-def recording_differs(files: SessionFiles, summary: RrdSummary) -> str | None:
-    """How the session's Rerun recording differs from its event table in steps and problem
-    ends, in words (None: the same counts, or no readable table to compare with). A session
-    killed mid-write leaves them at most a problem apart; more says the two are not of one
-    session's recording."""
-    if files.events is None:
-        return None
-    try:
-        log = read_events(files.events)
-    except RunFolderError:
-        return None  # (said by session_status)
+def _table_status(name: str, log: EventLog) -> str:
+    ends = log.table.filter(pc.equal(log.table.column("kind"), "problem_end"))
+    trials = pc.sum(pc.equal(ends.column("detail"), "teach")).as_py() or 0
+    steps = log.count("step")
+    if ends.num_rows == 0 and steps == 0 and log.table.num_rows > 2:
+        # an interactions-detail session: its problems are in the run's problems table
+        kept = (f"{name}: the teacher's events only ({log.table.num_rows} events; steps and "
+                f"problems are recorded in full sessions, see [recording])")
+        return f"{kept}; the session ended normally" if log.complete else \
+            f"{kept}; the session was cut short"
+    if log.complete:
+        return (f"{name}: {_problems_counted(ends.num_rows, trials, 'problems')}, {steps} "
+                f"steps; the session ended normally")
+    return (f"{name}: the session was cut short - its record holds "
+            f"{_problems_counted(ends.num_rows, trials, 'finished problem(s)')} and {steps} "
+            f"step(s)")
+
+
+def _differs(log: EventLog, summary: RrdSummary) -> str | None:
+    """How a session's Rerun recording differs from its event table in steps and problem
+    ends, in words (None: the same counts). A session killed mid-write leaves them at most a
+    problem apart, which is not said; more says the two are not of one session's recording."""
     counts = [(kind, summary.events.get(kind, 0), log.count(kind))
               for kind in ("step", "problem_end")]
     if all(in_rrd == in_table for _, in_rrd, in_table in counts):
