@@ -25,7 +25,7 @@ import pandas as pd
 from scipy import stats
 
 from analysis.runs import WINDOW, Run, per_experiment, taught_share
-from study.results import t_quantile_975
+from study.results import mean_ci95
 from study.teaching import Timing
 
 REPRODUCED = "reproduced"
@@ -71,11 +71,9 @@ class EarlyRow:
 
 
 def ci95(values: np.ndarray) -> float:
-    """Half-width of the t-based 95% interval of the mean (NaNs left out)."""
-    values = values[~np.isnan(values)]
-    if values.size < 2:
-        return math.nan
-    return t_quantile_975(values.size - 1) * float(values.std(ddof=1)) / math.sqrt(values.size)
+    """Half-width of the t-based 95% interval of the mean (NaNs left out): the summary's
+    (:func:`study.results.mean_ci95`), so that one number has one interval."""
+    return mean_ci95(values)[1]
 
 
 def _teacher_names(run: Run) -> dict[str, str]:
