@@ -117,14 +117,16 @@ def _notes(run: Run) -> list[str]:
     return notes
 
 
-def _cut_short(run: Run, cut: str = "This run was cut short") -> str:
+def _cut_short(run: Run, bold: bool = False) -> str:
     done, total = run.record.get("sessions_done"), run.record.get("sessions_total")
     # (a live session's folder has no run.json to count sessions by)
     counted = f" ({done} of {total} sessions finished)" if None not in (done, total) else ""
     if run.record.get("status") == "failed":  # (it ran to its end: some sessions raised)
-        failed = len(run.record.get("failures", []))
-        cut = cut.replace("was cut short", f"had {failed} failed session(s)")
-    return (f"{cut}{counted}: the figures and numbers cover the finished sessions and "
+        what = f"This run had {len(run.record.get('failures', []))} failed session(s)"
+    else:
+        what = "This run was cut short"
+    what = f"**{what}**" if bold else what
+    return (f"{what}{counted}: the figures and numbers cover the finished sessions and "
             f"problems only.")
 
 
@@ -176,7 +178,7 @@ def _markdown(run: Run, summary: pd.DataFrame, curve: pd.DataFrame, early: list[
               f"{run.problems['experiment'].nunique()} experiment(s), {p.problems} problems each "
               f"(explore and exploit alternating; teaching trials before problem 0)."]
     if not run.complete:
-        lines += ["", _cut_short(run, "**This run was cut short**")]
+        lines += ["", _cut_short(run, bold=True)]
     if notes:
         lines += ["", "Note: " + "; ".join(notes) + "."]
     lines += ["", "## Summary", "", format_summary(summary), ""]

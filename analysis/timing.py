@@ -257,9 +257,7 @@ def load_vs_performance(table: pd.DataFrame, path: Path, title: str) -> Path:
         ax.set_xlabel(label)
     axes[0].set_ylabel(f"steps to food, first {WINDOW} exploit problems")
     axes[0].set_ylim(bottom=0)  # (an interval of few experiments reaches below: no steps < 0)
-    handles = _timing_handles(plt, table)
-    handles += [plt.Line2D([], [], color="grey", marker=m, ls="", label=f"teacher: {t}")
-                for t, m in markers.items()]
+    handles = _legend_handles(plt, table, markers)
     axes[1].legend(handles=handles, loc="upper right")
     fig.suptitle(f"{title} (labels: budget, or the condition where budgets coincide; bars: 95% "
                  f"CI over experiments)", fontsize=12)
@@ -274,11 +272,13 @@ def _point_names(table: pd.DataFrame) -> list[str]:
             for row, key in zip(table.itertuples(), keys)]
 
 
-def _timing_handles(plt, table: pd.DataFrame) -> list:
-    """Legend entries of the timings present, each with the marker no teaching is drawn with
-    (a star) or the teachers' (a circle stands for them)."""
+def _legend_handles(plt, table: pd.DataFrame, markers: dict[str, str]) -> list:
+    """Legend entries of the timings present, by colour, each with the marker no teaching is
+    drawn with (a star) or a circle for the teachers'; then the teachers, by marker."""
     return [plt.Line2D([], [], color=c, marker="*" if t == "none" else "o", ls="", label=t)
-            for t, c in TIMING_COLORS.items() if (table["timing"] == t).any()]
+            for t, c in TIMING_COLORS.items() if (table["timing"] == t).any()] + [
+        plt.Line2D([], [], color="grey", marker=m, ls="", label=f"teacher: {t}")
+        for t, m in markers.items()]
 
 
 def pareto_figure(table: pd.DataFrame, frontier: pd.DataFrame, target: Target, path: Path,
@@ -302,9 +302,7 @@ def pareto_figure(table: pd.DataFrame, frontier: pd.DataFrame, target: Target, p
         ax.annotate(r.condition, (100 * r.load_index, r.early_steps), textcoords="offset points",
                     xytext=(5, 4), fontsize=8)
     handles, _ = ax.get_legend_handles_labels()
-    handles += _timing_handles(plt, table)
-    handles += [plt.Line2D([], [], color="grey", marker=m, ls="", label=f"teacher: {t}")
-                for t, m in markers.items()]
+    handles += _legend_handles(plt, table, markers)
     ax.legend(handles=handles, loc="best")  # (upper right hid a condition of timing.toml)
     ax.set_xlabel(f"load index (% of {_window_words(table)}; {_weights_words(table)})")
     ax.set_ylabel(f"steps to food, first {WINDOW} exploit problems")
