@@ -60,7 +60,7 @@ from scipy import optimize, stats
 from study.errors import ProtocolError, StudyError
 from study.load_model import log_end
 from study.protocol import Condition
-from study.recording.files import SPEED_TOLERANCE, clock_speed, live_session_record, locate
+from study.recording.files import live_session_record, locate, speed_off_real_time
 from study.recording.table import TABLE_SUFFIX, read_events
 from study.sweep import stored_protocol
 from study.teachers.human import DwellModel, HumanFactors, ReactionModel
@@ -503,8 +503,8 @@ def calibrate(paths: list[Path]) -> Calibration:
         if files.events is None:
             raise StudyError(f"{path}: expected a recorded event table, found none")
         events = read_events(files.events).table.to_pandas()
-        speed = clock_speed(files.events, events)
-        if abs(speed - 1.0) > SPEED_TOLERANCE:
+        speed = speed_off_real_time(files.events, events)
+        if speed is not None:
             raise StudyError(f"{path}: recorded at clock speed {speed:g} (study live --speed); "
                              f"a person's reactions and attention at another pace are not "
                              f"theirs in real time - calibrate from sessions recorded at speed 1")

@@ -254,6 +254,14 @@ def clock_speed(events_path: Path, events: pd.DataFrame) -> float:
     return float(np.polyfit(wall, sim, 1)[0])
 
 
+def speed_off_real_time(events_path: Path, events: pd.DataFrame) -> float | None:
+    """The clock speed a session was recorded at when it was not real time (further from 1
+    than :data:`SPEED_TOLERANCE`), else None: what a person's recorded reactions and attention
+    can be taken from (calibration, a replay teacher) only at 1."""
+    speed = clock_speed(events_path, events)
+    return speed if abs(speed - 1.0) > SPEED_TOLERANCE else None
+
+
 def live_session_status(folder: Path) -> str | None:
     """A live session's status, as its ``session.json`` says (None: none to read, or a file
     that holds no status)."""

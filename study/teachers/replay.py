@@ -58,15 +58,15 @@ class ReplayTeacher:
         """A recorded session's taught steps, reaction times and share of requests answered;
         a clear error when ``path`` holds no such session (also used to check a protocol
         before a run)."""
-        from study.recording.files import SPEED_TOLERANCE, clock_speed, locate
+        from study.recording.files import locate, speed_off_real_time
         from study.recording.table import read_events
 
         files = locate(path)
         if files.events is None:
             raise RunFolderError(f"{path}: expected a recorded event table to replay, found none")
         events = read_events(files.events).table.to_pandas()
-        speed = clock_speed(files.events, events)
-        if abs(speed - 1.0) > SPEED_TOLERANCE:  # (as study calibrate refuses it)
+        speed = speed_off_real_time(files.events, events)
+        if speed is not None:  # (as study calibrate refuses it)
             raise RunFolderError(f"{files.events}: recorded at clock speed {speed:g} (study live "
                                  f"--speed): its reaction times are not the person's in real "
                                  f"time - replay a session recorded at speed 1")
