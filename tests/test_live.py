@@ -133,6 +133,11 @@ def live_run(tmp_path_factory):
     return folders, participant
 
 
+def quit_at_once() -> None:
+    """The window's quit (closing it) waiting for the next live command: it ends at once."""
+    pygame.init()  # (a run before closed the window)
+    pygame.event.post(pygame.event.Event(pygame.QUIT))
+
 
 def test_each_condition_is_a_session_folder_with_its_record(live_run, capsys):
     folders, _ = live_run
@@ -245,8 +250,7 @@ def test_conditions_are_counterbalanced_by_a_balanced_latin_square():
 def test_the_live_command_runs_until_the_person_quits(tmp_path, capsys):
     path = tmp_path / "p.toml"
     path.write_text(PROTOCOL)
-    pygame.init()
-    pygame.event.post(pygame.event.Event(pygame.QUIT))
+    quit_at_once()
     assert main(["live", str(path), "--participant", "P1", "--out", str(tmp_path / "out")]) == 0
     said = capsys.readouterr()
     out = said.out
@@ -254,8 +258,7 @@ def test_the_live_command_runs_until_the_person_quits(tmp_path, capsys):
     assert "no condition" not in said.err  # (the note is for protocols with nothing to teach)
     watching = tmp_path / "watch.toml"
     watching.write_text('name = "watch"\nproblems = 20\n[[conditions]]\nname = "alone"\n')
-    pygame.init()  # (the run before closed the window)
-    pygame.event.post(pygame.event.Event(pygame.QUIT))
+    quit_at_once()  # (the run before closed the window)
     assert main(["live", str(watching), "--participant", "P1", "--out",
                  str(tmp_path / "out2")]) == 0
     assert ("study: note: no condition of 'watch' asks the person to teach: they watch the "
@@ -284,8 +287,7 @@ def test_an_out_that_cannot_hold_session_folders_is_refused_before_the_window(tm
     (session / "session.json").write_text("{}")
     for out, found in ((afile, "found a file"),
                        (session, "found a recorded session's or run's own folder")):
-        pygame.init()  # (a window that opened anyway closes at once, and the test fails)
-        pygame.event.post(pygame.event.Event(pygame.QUIT))
+        quit_at_once()  # (a window that opened anyway closes at once: the test fails)
         code = main(["live", str(path), "--participant", "P1", "--out", str(out)])
         pygame.event.clear()
         assert code == 2
@@ -303,18 +305,15 @@ def test_a_participant_with_sessions_in_the_folder_already_is_noted(tmp_path, ca
     live = tmp_path / "live"
     (live / "P1__p__a__20261224-010101").mkdir(parents=True)
     (live / "P10__p__a__20261224-010101").mkdir()  # (another participant: P10 is not P1)
-    pygame.init()
-    pygame.event.post(pygame.event.Event(pygame.QUIT))  # (the person quits at once)
+    quit_at_once()  # (the person quits at once)
     assert main(["live", str(path), "--participant", "P1", "--out", str(live)]) == 0
     err = capsys.readouterr().err
     assert (f"study: note: {live} already holds 1 session(s) of participant P1 "
             f"(P1__p__a__20261224-010101); this run's go beside them") in err, err
-    pygame.init()
-    pygame.event.post(pygame.event.Event(pygame.QUIT))
+    quit_at_once()
     assert main(["live", str(path), "--participant", "P2", "--out", str(live)]) == 0
     assert "already holds" not in capsys.readouterr().err
-    pygame.init()  # going on with --from-part (as the command says to): the earlier are meant
-    pygame.event.post(pygame.event.Event(pygame.QUIT))
+    quit_at_once()  # going on with --from-part (as the command says): the earlier are meant
     assert main(["live", str(path), "--participant", "P1", "--out", str(live),
                  "--from-part", "2"]) == 0
     assert "already holds" not in capsys.readouterr().err

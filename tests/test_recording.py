@@ -59,6 +59,17 @@ def kind_counts(table: pa.Table) -> dict[str, int]:
     return dict(collections.Counter(table.column("kind").to_pylist()))
 
 
+def copy_of(folder: Path, tmp_path: Path, *, cut: bool = False) -> Path:
+    """The recorded session's folder copied (to change it), its .rrd cut mid-message (a
+    killed writer's) with ``cut``."""
+    copy = tmp_path / "run"
+    shutil.copytree(folder, copy)
+    if cut:
+        rrd = copy / "anytime__000.rrd"
+        rrd.write_bytes(rrd.read_bytes()[: mid_message(rrd.read_bytes())])
+    return copy
+
+
 def test_recording_changes_no_result():
     plain = run_session(anytime(), 0, run_seed=3, problems=80)
     full = run_session(anytime(), 0, run_seed=3, problems=80,
@@ -430,10 +441,7 @@ def test_a_screenshot_uses_the_wayland_display_there_is(recorded, tmp_path, monk
 def test_a_screenshot_of_a_cut_recording_leaves_no_copy_behind(recorded, tmp_path, monkeypatch,
                                                                  capsys):
     _, folder = recorded
-    copy = tmp_path / "run"
-    shutil.copytree(folder, copy)
-    rrd = copy / "anytime__000.rrd"
-    rrd.write_bytes(rrd.read_bytes()[: mid_message(rrd.read_bytes())])
+    copy = copy_of(folder, tmp_path, cut=True)
     # (a viewer that fails at once, as in the test above: the copy goes whatever came of it)
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.setenv("WAYLAND_DISPLAY", "ics-study-no-compositor")
@@ -444,8 +452,7 @@ def test_a_screenshot_of_a_cut_recording_leaves_no_copy_behind(recorded, tmp_pat
 
 def test_a_whole_recording_is_replayed_beside_a_damaged_event_table(recorded, tmp_path, capsys):
     _, folder = recorded
-    copy = tmp_path / "run"
-    shutil.copytree(folder, copy)
+    copy = copy_of(folder, tmp_path)
     table = copy / "anytime__000.events.parquet"
     table.write_bytes(table.read_bytes()[:5000])
     assert main(["replay", str(copy / "anytime__000.rrd"), "--check"]) == 0
@@ -489,8 +496,7 @@ def test_a_miss_is_on_disk_as_soon_as_it_is_recorded(tmp_path):
 
 def test_a_check_says_where_the_recording_and_the_table_differ(recorded, tmp_path, capsys):
     _, folder = recorded
-    copy = tmp_path / "run"
-    shutil.copytree(folder, copy)
+    copy = copy_of(folder, tmp_path)
     assert main(["replay", str(copy), "--session", "anytime__000", "--check"]) == 0
     assert "differ" not in capsys.readouterr().out  # (one session's two logs agree)
     # another session's recording under this one's name: --check summarised the table only
@@ -623,10 +629,8 @@ def mid_message(data: bytes, share: float = 2 / 3) -> int:
 
 def test_a_cut_recording_is_read_from_a_copy_that_is_no_session(recorded, tmp_path, capsys):
     _, folder = recorded
-    copy = tmp_path / "run"
-    shutil.copytree(folder, copy)
+    copy = copy_of(folder, tmp_path, cut=True)
     rrd = copy / "anytime__000.rrd"
-    rrd.write_bytes(rrd.read_bytes()[: mid_message(rrd.read_bytes())])
     summary = read_rrd(rrd)  # (as for the viewer: the readable part, copied beside it)
     assert summary.truncated and summary.readable == copy / ".anytime__000.cut.rrd"
     assert summary.readable.is_file() and locate(copy).others == ()  # the copy is no session
