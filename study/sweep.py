@@ -717,10 +717,10 @@ def _write_session(folder: Path, protocol: Protocol, job: Job, tables: dict) -> 
         write_bytes_atomic(folder / "sessions" / name, content)
     for table in TABLES:
         write_atomic(tables[table], session_path(folder, protocol, job, table))
-    journal = folder / "sessions" / f"{job_name(protocol, job)}{JOURNAL_SUFFIX}"
-    journal.unlink(missing_ok=True)  # its Parquet table now stands for it
-    for earlier in _cut_copies(folder, job_name(protocol, job)):  # (the whole one holds them)
-        earlier.unlink(missing_ok=True)
+    # its journal: its Parquet table now stands for it; a cut run's kept aside: it holds them
+    name = job_name(protocol, job)
+    for stale in (folder / "sessions" / f"{name}{JOURNAL_SUFFIX}", *_cut_copies(folder, name)):
+        stale.unlink(missing_ok=True)
 
 
 #: Where a resume keeps the recording of a session that was cut short, until the session has run
@@ -763,9 +763,10 @@ def _keep_cut_recordings(folder: Path, names: list[str]) -> list[str]:
         else:
             for path in earlier:
                 path.unlink()
-            (folder / "sessions" / CUT_FOLDER).mkdir(exist_ok=True)
+            aside = folder / "sessions" / CUT_FOLDER
+            aside.mkdir(exist_ok=True)
             for path in present:
-                os.replace(path, folder / "sessions" / CUT_FOLDER / path.name)
+                os.replace(path, aside / path.name)
         kept.append(name)
     return kept
 
