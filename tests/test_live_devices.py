@@ -358,6 +358,36 @@ def test_the_joystick_table_opens_what_is_plugged_in(pads):
     assert dict(table.names()) == {}
 
 
+def test_a_joystick_without_the_mapped_axis_or_button_is_noted(pads, capsys):
+    """The virtual pad has 2 axes and 8 buttons: a mapping that names axis 3 and button 9 is
+    noted on the terminal when the pad opens, at the start and when plugged in later."""
+    from study.live.app import Controls
+    from study.live.input import Command, InputConfig, Kind
+
+    pygame.display.set_mode((10, 10))
+    pad = pads()
+    pygame.event.pump()
+    controls = Controls(InputConfig(axis_y=3, quit_button=9))
+    controls.open_present()
+    assert pad.opened
+    note = ("study: note: joystick 'Virtual Controller' has 2 axes and 8 buttons, so "
+            "live.input's axis_y = 3, quit_button = 9 is not on it: check [live.input] (axes "
+            "and buttons count from 0)\n")
+    assert capsys.readouterr().err == note
+    later = pads()
+    pygame.event.pump()
+    index = next(i for i in range(pygame.joystick.get_count())
+                 if pygame.joystick.Joystick(i).get_instance_id() == later.instance_id)
+    controls.device(Command(Kind.DEVICE_ADDED, source="device", device=index))
+    assert capsys.readouterr().err == note
+    controls.device(Command(Kind.DEVICE_ADDED, source="device", device=index))  # known
+    assert capsys.readouterr().err == ""
+    # a mapping the pad has: nothing to note
+    fits = Controls(InputConfig(axis_x=1, axis_y=0, quit_button=7, pause_button=6))
+    fits.open_present()
+    assert capsys.readouterr().err == ""
+
+
 def test_an_unplug_during_a_pause_says_so_and_any_key_resumes(pads, tmp_path):
     """Unplugged while paused with space: the overlay says the joystick is gone; plugged in
     again, the session stays paused as the person left it (space goes on). Unplugged again,

@@ -126,7 +126,14 @@ BAD = [
      "file, found neither"),
     ('name = "x"\n', "conditions: expected at least one [[conditions]] table, found none"),
     ('[live.input]\npause_button = 0\n[[conditions]]\nname = "a"\n',
-     "line 2: live.input.pause_button: expected a button other than confirm_button's (0), "
+     "line 2: live.input.pause_button: expected a button other than confirm_button's (0, its "
+     "default), found the same"),
+    # the button set is named, on its line, not the default it meets
+    ('[live.input]\nconfirm_button = 6\n[[conditions]]\nname = "a"\n',
+     "line 2: live.input.confirm_button: expected a button other than quit_button's (6, its "
+     "default), found the same"),
+    ('[live.input]\nconfirm_button = 3\npause_button = 3\n[[conditions]]\nname = "a"\n',
+     "line 3: live.input.pause_button: expected a button other than confirm_button's (3), "
      "found the same"),
     ('[live.input]\naxis_x = -1\n[[conditions]]\nname = "a"\n',
      "line 2: live.input.axis_x: expected a device index >= 0, found -1"),

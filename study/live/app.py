@@ -25,6 +25,7 @@ import math
 import os
 import re
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -269,10 +270,29 @@ class Controls:
             elif command.kind is Kind.FOCUS_GAINED:
                 self._focused = True
 
+    def open_present(self) -> None:
+        """Open every joystick plugged in now, each noted if the mapping does not fit it."""
+        for instance_id in self.joysticks.open_present():
+            self._note_mapping(instance_id)
+
+    def _note_mapping(self, instance_id: int) -> None:
+        """Tell the experimenter (on the terminal: the window is the participant's) that
+        ``[live.input]`` names an axis or button this joystick lacks - its stick or a command
+        would never answer, which a participant can only show by struggling."""
+        joystick = self.joysticks[instance_id]
+        axes, buttons = joystick.get_numaxes(), joystick.get_numbuttons()
+        missing = self.mapper.config.not_on(axes, buttons)
+        if missing:
+            print(f"study: note: joystick '{joystick.get_name()}' has {axes} axes and {buttons} "
+                  f"buttons, so live.input's {', '.join(missing)} is not on it: check "
+                  f"[live.input] (axes and buttons count from 0)", file=sys.stderr)
+
     def device(self, command: Command) -> DeviceChange:
         """Bring the joystick table up to date with a device command."""
         if command.kind is Kind.DEVICE_ADDED:
             instance_id, name, new = self.joysticks.add(command.device)
+            if new:
+                self._note_mapping(instance_id)
             return DeviceChange(True, instance_id, name, not new)
         self.mapper.forget(command.device)
         known = self.joysticks.remove(command.device)
@@ -767,7 +787,7 @@ def run_live(protocol: Protocol, participant: str, out: Path, *, speed: float = 
                          f"to its {shown_by} driver): a live session needs a screen the "
                          f"participant can see; run it at a desktop session")
     controls = Controls(protocol.live.input)
-    controls.joysticks.open_present()
+    controls.open_present()
     folders: list[Path] = []
     try:
         window.screen("Getting ready", ["One moment, please."], footer="")

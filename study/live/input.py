@@ -22,7 +22,7 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from study.errors import ConfigError
 
@@ -110,9 +110,27 @@ class InputConfig:
         for name in ("confirm_button", "pause_button", "quit_button"):
             button = getattr(self, name)
             if button in taken:
-                raise ConfigError(f"{name}: expected a button other than {taken[button]}'s "
-                                  f"({button}), found the same")
+                raise ConfigError(self._button_clash(taken[button], name))
             taken[button] = name
+
+    def _button_clash(self, first: str, second: str) -> str:
+        """The error for two commands on one button, naming the one set against the other
+        (a protocol that sets ``confirm_button = 6`` meets ``quit_button``'s default)."""
+        defaults = {f.name: f.default for f in fields(self)}
+        button = getattr(self, first)
+        blamed, other = ((first, second) if defaults[first] != button == defaults[second]
+                         else (second, first))
+        default = ", its default" if defaults[other] == button else ""
+        return (f"{blamed}: expected a button other than {other}'s ({button}{default}), found "
+                f"the same")
+
+    def not_on(self, axes: int, buttons: int) -> list[str]:
+        """The settings naming an axis or button that a device with ``axes`` axes and
+        ``buttons`` buttons lacks (``"axis_x = 3"``): what on it will never send a command."""
+        settings = [(name, axes) for name in ("axis_x", "axis_y")]
+        settings += [(name, buttons) for name in ("confirm_button", "pause_button", "quit_button")]
+        return [f"{name} = {getattr(self, name)}" for name, count in settings
+                if getattr(self, name) >= count]
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
