@@ -62,7 +62,8 @@ class HumanFactors:
     """Mean time attention stays on the robot (the median, for lognormal dwell times);
     ``inf``: always watching."""
     away_mean_s: float = 0.0
-    """Mean time attention stays away (the median, for lognormal dwell times)."""
+    """Mean time attention stays away (the median, for lognormal dwell times); 0: always
+    watching; ``inf``: once away, away for good."""
     dwell: DwellModel = DwellModel.EXPONENTIAL
     """Distribution of the attention dwell times."""
     dwell_log_sd: float = 0.5
@@ -70,7 +71,7 @@ class HumanFactors:
     vigilance_drop: float = 0.15
     """How much of the chance to notice is lost after long time on task."""
     vigilance_tau_s: float = 900.0
-    """Time constant of the vigilance decrement."""
+    """Time constant of the vigilance decrement; ``inf``: no decrement."""
     move_error_rate: float = 0.05
     """Share of instructions that are wrong moves."""
 
