@@ -347,6 +347,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         print(f"its recording was cut mid-write{after_end}: "
               + ("its readable part was checked" if args.check
                  else f"opening the readable part, {summary.readable}"))
+    elif summary.complete and not summary.footer:
+        print("its recording was not closed (no footer: the process writing it was stopped "
+              "after the session's end), so the viewer reads it whole")
     if files.others:
         print(f"other recorded sessions here: {', '.join(files.others)} (--session NAME)")
     if args.check:

@@ -650,3 +650,40 @@ def test_a_cut_recording_is_read_from_a_copy_that_is_no_session(recorded, tmp_pa
         assert f"{lone}: a Rerun recording cut short before any of the session's data was " \
             "complete: nothing to read" in err and "Traceback" not in err, err
     assert sorted(path.name for path in lone.parent.iterdir()) == ["t1000.rrd"]
+
+
+def without_footer(data: bytes) -> bytes:
+    """An .rrd's bytes up to its footer (its last message, of kind 0, and the trailer after it,
+    which end in b"RRF2FOOT"): a recording whose writer was stopped before closing it."""
+    assert data.endswith(b"RRF2FOOT\x01\x00\x00\x00"), data[-16:]
+    offset, last = 12, None
+    while offset + 16 <= len(data):
+        kind, length = struct.unpack_from("<QQ", data, offset)
+        if offset + 16 + length > len(data):
+            break
+        if kind == 0:
+            last = offset
+        offset += 16 + length
+    assert last is not None
+    return data[:last]
+
+
+def test_a_recording_without_its_footer_is_said_to_be_not_closed(recorded, tmp_path, capsys):
+    _, folder = recorded
+    copy = copy_of(folder, tmp_path)
+    rrd = copy / "anytime__000.rrd"
+    whole = read_rrd(rrd)
+    assert whole.footer and not whole.truncated
+    rrd.write_bytes(without_footer(rrd.read_bytes()))
+    opened = read_rrd(rrd)
+    # every message of the session is there, read in place: only the footer is missing
+    assert not opened.footer and not opened.truncated and opened.readable == rrd
+    assert opened.events == whole.events and opened.complete
+    assert main(["replay", str(copy), "--check"]) == 0
+    out = capsys.readouterr().out
+    assert "the session ended normally" in out
+    assert ("its recording was not closed (no footer: the process writing it was stopped "
+            "after the session's end), so the viewer reads it whole") in out, out
+    # a whole recording says nothing of it
+    assert main(["replay", str(folder), "--check"]) == 0
+    assert "not closed" not in capsys.readouterr().out

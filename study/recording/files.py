@@ -132,6 +132,9 @@ class RrdSummary:
     truncated: bool
     trials: int = 0
     """Of the ``problem_end`` events, those of pre-teaching trials."""
+    footer: bool = True
+    """The file ends with Rerun's footer, written as the recording is closed: without it the
+    writer stopped before it closed the file (killed), and readers scan it whole."""
 
     @property
     def complete(self) -> bool:
@@ -160,8 +163,9 @@ def read_rrd(path: Path) -> RrdSummary:
     truncated = False
     for _ in range(8):
         try:
-            with warnings.catch_warnings():  # a file without footer is read by a full scan
-                warnings.simplefilter("ignore")
+            # (a file without footer is read by a full scan, with a warning that says so)
+            with warnings.catch_warnings(record=True) as warned:
+                warnings.simplefilter("always")
                 counts: dict[str, int] = {}
                 trials = 0
                 for chunk in RrdReader(readable).stream():
@@ -172,7 +176,8 @@ def read_rrd(path: Path) -> RrdSummary:
                         if kind == "problem_end":  # (pre-teaching's trials end as problems)
                             details = chunk.to_record_batch().column("detail").to_pylist()
                             trials += sum(detail == ["teach"] for detail in details)
-            return RrdSummary(path, readable, counts, truncated, trials)
+            footer = not any("no footer" in str(warning.message) for warning in warned)
+            return RrdSummary(path, readable, counts, truncated, trials, footer)
         except ValueError as exc:  # Rerun's reader found no recording in what was read
             _remove_cut_copy(path, readable)
             if truncated:
