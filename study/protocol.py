@@ -205,6 +205,8 @@ class _Reader:
             if key not in names:
                 self.fail(path, _unknown_key(key, names, SYNONYMS))
             values[key] = self.convert(hints[key], value, path)
+        if cls is TeacherConfig and "kind" in values:
+            self.check_kind_keys(values, key_path)
         try:
             if base is not None:
                 return dataclasses.replace(base, **values)
@@ -216,6 +218,25 @@ class _Reader:
             missing = re.findall(r"'(\w+)'", str(exc))
             self.fail(key_path or "(top level)",
                       f"missing required key '{missing[0] if missing else exc}'")
+
+    def check_kind_keys(self, values: dict[str, Any], key_path: str) -> None:
+        """Refuse a teacher table that names its kind and sets what another kind alone reads
+        (``kind = "human"`` with ``error_rate = 0.2``): the setting would go unused, unsaid.
+
+        Such a key at its default passes: a resolved protocol (a run folder's) writes every
+        key of every kind. A table without ``kind`` may set them for the conditions whose kind
+        it is.
+        """
+        kind = values["kind"]
+        defaults = TeacherConfig()
+        for key in values:
+            owner = TeacherConfig.KIND_OF_KEY.get(key)
+            if owner is not None and owner is not kind and values[key] != getattr(defaults, key):
+                instead = (" (a human teacher's wrong moves are human.move_error_rate)"
+                           if key == "error_rate" and kind is TeacherKind.HUMAN else "")
+                self.fail(f"{key_path}.{key}", f"a setting of the '{owner.value}' teacher "
+                          f"only, found with kind = '{kind.value}', which does not read it"
+                          f"{instead}")
 
     def preset(self, hint: type, name: str, path: str) -> Any:
         """The named config ``name`` of type ``hint``."""
@@ -486,10 +507,19 @@ def _build_over(reader: _Reader, cls: type, table: Any, path: str, base: Any) ->
         else:
             flat[key] = value
     built = reader.build(cls, flat, path, base)
-    if cls is TeacherConfig and built.kind is not base.kind and "label" not in flat:
-        # another kind of teacher is not the named one it was laid over: it goes by its kind
-        built = dataclasses.replace(built, label="")
+    if cls is TeacherConfig and built.kind is not base.kind:
+        # another kind of teacher is not the named one it was laid over: it goes by its kind,
+        # and what only the other kinds read is left at its default (unread either way; kept,
+        # the resolved protocol would set it with this kind, which is refused)
+        defaults = TeacherConfig()
+        reset = {key: getattr(defaults, key) for key, owner in TeacherConfig.KIND_OF_KEY.items()
+                 if owner is not built.kind and key not in table}
+        if "label" not in flat:
+            reset["label"] = ""
+        built = dataclasses.replace(built, **reset)
     if nested:
+        if cls is TeacherConfig and "kind" in flat:  # (the flat keys were checked by build)
+            reader.check_kind_keys({"kind": built.kind, **nested}, path)
         try:
             built = dataclasses.replace(built, **nested)
         except ConfigError as exc:

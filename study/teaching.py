@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import ClassVar
 from pathlib import Path
 
 import numpy as np
@@ -87,6 +88,11 @@ class TeacherConfig:
     """Reaction times, lapses, attention, vigilance and move errors of the ``human`` teacher."""
     session: str = ""
     """The ``replay`` teacher's recorded session (a session folder or its event table)."""
+
+    #: the settings that one kind of teacher alone reads (the rest apply to every kind)
+    KIND_OF_KEY: ClassVar[dict[str, TeacherKind]] = {
+        "error_rate": TeacherKind.NOISY_ORACLE, "moves": TeacherKind.SCRIPTED,
+        "human": TeacherKind.HUMAN, "session": TeacherKind.REPLAY}
 
     @property
     def name(self) -> str:
