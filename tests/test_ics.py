@@ -101,6 +101,50 @@ def test_a_rewrite_onto_an_existing_rule_merges_into_it():
     assert learner.micro_size == 4  # 3 + the new taught rule 1010:3
 
 
+def previous_step_then_taught(learner: XCS, previous_reward: float = 0.0) -> None:
+    """An explore step in state 1010 (action 0, [A] = every rule of action 0 that matches
+    it), then state 1100, sensed without covering, where the learner's choice 0 is taught 1."""
+    learner.begin_problem(Mode.EXPLORE)
+    learner.sense(0b1010)
+    learner.act(0)
+    learner.reward(previous_reward, False)
+    learner.sense(0b1100, cover=False)
+    assert learner.decide() == 0
+    learner.teach(1)
+    learner.act(1)
+    learner.reward(0.0, False)
+
+
+def test_a_rewritten_rule_leaves_the_previous_action_set():
+    """1###:0 was in the previous step's [A] (action 0) and is rewritten to action 1: it is
+    updated as the taught step's [A] alone, not also toward the previous step's payoff."""
+    learner = ics_learner(n_actions=2)
+    learner.add_classifier("1###", 0, prediction=500.0)
+    learner.add_classifier("1010", 0, prediction=500.0)
+    previous_step_then_taught(learner)
+    pop = by_rule(learner)
+    # 1010:0, of [A]-1 only: toward 0 + 0.71 x 500 = 355 (its first update, at rate 1)
+    assert pop.loc["1010:0", "prediction"] == pytest.approx(355.0)
+    assert pop.loc["1010:0", "experience"] == 1
+    # 1###:1: one update, toward r_teach (it was 677.5 after two, 355 then 1000)
+    assert pop.loc["1###:1", "prediction"] == pytest.approx(1000.0)
+    assert pop.loc["1###:1", "experience"] == 1
+
+
+def test_a_rewritten_rule_subsumes_nothing_of_the_previous_action():
+    """Action-set subsumption in [A]-1 takes its most general accurate rule as subsumer,
+    assuming one action: the rewritten 1###:1 must not absorb 1010:0 (it did, leaving the
+    state 1010 with no rule for action 0)."""
+    learner = ics_learner(n_actions=2, theta_sub=20, do_action_set_subsumption=True)
+    learner.add_classifier("1###", 0, prediction=500.0, error=0.0, experience=30)
+    learner.add_classifier("1010", 0, prediction=500.0, error=0.0, experience=5, numerosity=3)
+    previous_step_then_taught(learner, previous_reward=145.0)
+    pop = by_rule(learner)
+    assert {"1###:1", "1010:0", "1100:1"} == set(pop.index)
+    assert pop.loc["1010:0", "numerosity"] == 3 and pop.loc["1###:1", "numerosity"] == 1
+    assert learner.stats().subsumed == 0
+
+
 def test_no_rewrite_option_leaves_the_choice_alone():
     learner = ics_learner(ICSConfig(rewrite=Rewrite.NONE))
     learner.add_classifier("1###", 0, prediction=600.0)
@@ -140,6 +184,7 @@ def test_the_taught_step_gets_r_teach_not_the_environment_reward():
 def test_the_untaught_step_before_a_taught_one_gets_its_usual_payoff():
     learner = ics_learner(gamma=0.5, n_actions=2)
     learner.add_classifier("####", 0, prediction=200.0)
+    learner.add_classifier("0001", 0, prediction=600.0)  # matches the first state only
     learner.begin_problem(Mode.EXPLOIT)
     learner.sense(0b0001)
     learner.act(0)
@@ -149,9 +194,11 @@ def test_the_untaught_step_before_a_taught_one_gets_its_usual_payoff():
     learner.act(1)
     learner.reward(0.0, False)
     pop = by_rule(learner)
-    # the rewritten ####:1 was updated as [A]-1 toward 0 + 0.5 * 200 = 100, then, being in
-    # the taught [A], toward r_teach = 1000 (rate 1/2): 550
-    assert pop.loc["####:1", "prediction"] == pytest.approx(550.0)
+    # [A]-1 is updated toward 0 + 0.5 * 200 = 100 (a first update, at rate 1) ...
+    assert pop.loc["0001:0", "prediction"] == pytest.approx(100.0)
+    # ... but for the rewritten ####:1, which left it: updated once, in the taught [A], toward
+    # r_teach = 1000 (see test_a_rewritten_rule_leaves_the_previous_action_set)
+    assert pop.loc["####:1", "prediction"] == pytest.approx(1000.0)
 
 
 def test_teaching_in_an_evaluation_problem_is_refused():

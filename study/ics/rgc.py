@@ -22,6 +22,7 @@ from study.ics.kernels import (
     CARE,
     DECISION,
     LEN_M,
+    LEN_PREV_A,
     N_TAUGHT,
     NUM,
     ORIGIN,
@@ -36,6 +37,8 @@ from study.ics.kernels import (
     P_REWRITTEN_TAUGHT,
     REWRITTEN,
     SET_M,
+    SET_PREV_A,
+    SIZE,
     STATE,
     TAUGHT_ADDED,
     TAUGHT_STEP,
@@ -61,11 +64,13 @@ def rewrite_advocates(pop_i, pop_f, meta, par, decided, taught):
     mark_taught = par[P_REWRITTEN_TAUGHT] > 0.0
     rewritten = 0
     merged = False
+    changed = np.zeros(meta[SIZE], np.bool_)
     for j in range(length):
         k = members[j]
         if actions[k] != decided:
             continue
         rewritten += 1
+        changed[k] = True
         twin = -1
         for i in range(length):
             e = members[i]
@@ -81,6 +86,17 @@ def rewrite_advocates(pop_i, pop_f, meta, par, decided, taught):
             actions[k] = taught
             if mark_taught:
                 pop_i[ORIGIN, k] = ORIGIN_TAUGHT
+    # A rewritten classifier of the previous step's [A] no longer advocates that step's
+    # action: it leaves [A]-1, which this step's reinforcement updates toward the previous
+    # payoff - and whose subsumption, which assumes one action, would let it absorb the rules
+    # that still advocate it.
+    kept = 0
+    for j in range(meta[LEN_PREV_A]):
+        e = pop_i[SET_PREV_A, j]
+        if not changed[e]:
+            pop_i[SET_PREV_A, kept] = e
+            kept += 1
+    meta[LEN_PREV_A] = kept
     while merged:
         # Remove from the highest index down (see kernels.action_set_subsumption).
         highest = -1
