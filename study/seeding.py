@@ -25,6 +25,8 @@ class SessionSeeds:
     learner: np.random.SeedSequence
     teacher: np.random.SeedSequence
     scheduler: np.random.SeedSequence
+    """Reserved: the scheduler draws nothing (its place in the order keeps the streams after
+    it as they are)."""
     attention: np.random.SeedSequence
     """The simulated teacher's attention: its own stream, so that settings of requests or
     reactions leave the schedule of watching and looking away the same."""

@@ -125,7 +125,8 @@ class SimulatedHumanTeacher(NoisyOracleTeacher):
         self.attention_rng = attention_rng if attention_rng is not None else rng
 
     def reaction_time(self, cue: Cue, watching: bool) -> float:
-        """A drawn reaction time (plus the turn-back time for an audible cue heard from away)."""
+        """A drawn reaction time (plus the turn-back time for an audible cue heard from away);
+        an ex-Gaussian draw below 0.05 s is taken as 0.05 s."""
         f = self.factors
         if f.reaction is _FIXED:
             base = f.rt_median_s
