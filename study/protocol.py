@@ -480,9 +480,14 @@ def _condition(reader: _Reader, raw: dict, path: str, defaults: dict[str, Any]) 
                          if "map" in raw.get("world", {}) else "world.map")
     tables["world"] = world
     teaching = tables["teaching"]
-    if teaching.teacher.kind is TeacherKind.REPLAY:
-        tables["teaching"] = dataclasses.replace(teaching, teacher=dataclasses.replace(
-            teaching.teacher, session=_resolve_session(reader, teaching.teacher.session)))
+    # what only other kinds of teacher read (set protocol-wide, for the conditions of those
+    # kinds) is left at its default: unread either way, and kept, the resolved protocol would
+    # set it beside this kind, which is refused
+    teacher = teaching.teacher.own_settings()
+    if teacher.kind is TeacherKind.REPLAY:
+        teacher = dataclasses.replace(teacher,
+                                      session=_resolve_session(reader, teacher.session))
+    tables["teaching"] = dataclasses.replace(teaching, teacher=teacher)
     return Condition(name=name, **tables)
 
 
@@ -507,16 +512,9 @@ def _build_over(reader: _Reader, cls: type, table: Any, path: str, base: Any) ->
         else:
             flat[key] = value
     built = reader.build(cls, flat, path, base)
-    if cls is TeacherConfig and built.kind is not base.kind:
-        # another kind of teacher is not the named one it was laid over: it goes by its kind,
-        # and what only the other kinds read is left at its default (unread either way; kept,
-        # the resolved protocol would set it with this kind, which is refused)
-        defaults = TeacherConfig()
-        reset = {key: getattr(defaults, key) for key, owner in TeacherConfig.KIND_OF_KEY.items()
-                 if owner is not built.kind and key not in table}
-        if "label" not in flat:
-            reset["label"] = ""
-        built = dataclasses.replace(built, **reset)
+    if cls is TeacherConfig and built.kind is not base.kind and "label" not in flat:
+        # another kind of teacher is not the named one it was laid over: it goes by its kind
+        built = dataclasses.replace(built, label="")
     if nested:
         if cls is TeacherConfig and "kind" in flat:  # (the flat keys were checked by build)
             reader.check_kind_keys({"kind": built.kind, **nested}, path)

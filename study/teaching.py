@@ -14,9 +14,9 @@ The timings of the paper (section 3.4), each run by the load model's scheduler
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
-from typing import ClassVar
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -98,6 +98,13 @@ class TeacherConfig:
     def name(self) -> str:
         """The label, or the kind when there is none."""
         return self.label or self.kind.value
+
+    def own_settings(self) -> TeacherConfig:
+        """This teacher with what only other kinds read at its defaults (which it never reads)."""
+        defaults = TeacherConfig()
+        unread = {key: getattr(defaults, key) for key, owner in self.KIND_OF_KEY.items()
+                  if owner is not self.kind and getattr(self, key) != getattr(defaults, key)}
+        return replace(self, **unread) if unread else self
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.error_rate <= 1.0:

@@ -55,6 +55,25 @@ def test_the_resolved_protocol_reads_back_to_the_same_protocol(tmp_path):
     assert dataclasses.replace(again, source="") == dataclasses.replace(protocol, source="")
 
 
+def test_a_kind_laid_over_another_leaves_the_other_kinds_settings_at_their_defaults():
+    """The protocol-wide teacher (no kind named: the oracle) sets the noisy conditions'
+    error_rate and the human ones' lapses; each condition's teacher keeps what its kind reads,
+    the rest at its defaults, so the resolved protocol (which names every kind) reads back."""
+    text = ('[teaching.teacher]\nerror_rate = 0.3\n'
+            '[teaching.teacher.human]\nlapse_rate = 0.2\n'
+            '[[conditions]]\nname = "noisy"\n[conditions.teaching.teacher]\n'
+            'kind = "noisy_oracle"\n'
+            '[[conditions]]\nname = "person"\n[conditions.teaching.teacher]\nkind = "human"\n'
+            '[[conditions]]\nname = "oracle"\n')
+    protocol = parse_protocol(text, source="layers")
+    noisy, person, oracle = (c.teaching.teacher for c in protocol.conditions)
+    assert noisy.error_rate == 0.3 and person.error_rate == oracle.error_rate == 0.1
+    assert person.human.lapse_rate == 0.2
+    assert noisy.human.lapse_rate == oracle.human.lapse_rate == 0.05
+    again = parse_protocol(dump_protocol(protocol), source="resolved")
+    assert dataclasses.replace(again, source="") == dataclasses.replace(protocol, source="")
+
+
 def test_free_text_with_control_characters_reads_back(tmp_path):
     path = tmp_path / "text.toml"
     path.write_text('description = "bell\\u0007 tab\\t quote\\" slash\\\\ del\\u007f"\n'
@@ -135,6 +154,19 @@ BAD = [
     ('[live.input]\nconfirm_button = 3\npause_button = 3\n[[conditions]]\nname = "a"\n',
      "line 3: live.input.pause_button: expected a button other than confirm_button's (3), "
      "found the same"),
+    # a teacher table naming its kind and setting what only another kind reads
+    ('[[conditions]]\nname = "a"\n[conditions.teaching]\nteacher = {kind = "human", '
+     'error_rate = 0.2}\n',
+     "line 4: conditions[0].teaching.teacher.error_rate: a setting of the 'noisy_oracle' teacher "
+     "only, found with kind = 'human', which does not read it (a human teacher's wrong moves are "
+     "human.move_error_rate)"),
+    ('[teachers.t]\nkind = "oracle"\nmoves = [1]\n[[conditions]]\nname = "a"\n',
+     "line 3: teachers.t.moves: a setting of the 'scripted' teacher only, found with kind = "
+     "'oracle', which does not read it"),
+    ('[[conditions]]\nname = "a"\n[conditions.teaching.teacher]\nkind = "oracle"\n'
+     '[conditions.teaching.teacher.human]\nlapse_rate = 0.1\n',
+     "line 5: conditions[0].teaching.teacher.human: a setting of the 'human' teacher only, found "
+     "with kind = 'oracle', which does not read it"),
     ('[live.input]\naxis_x = -1\n[[conditions]]\nname = "a"\n',
      "line 2: live.input.axis_x: expected a device index >= 0, found -1"),
     ('[[conditions]]\nname = "a"\n[[conditions]]\nname = "a"\n',
@@ -219,6 +251,7 @@ def test_bad_protocols_fail_with_file_line_key_expected_and_found(tmp_path, caps
 def test_infinity_is_taken_where_it_means_something(tmp_path):
     path = tmp_path / "p.toml"
     path.write_text('[clock]\navailable_s = inf\n[learner]\ntheta_ga = inf\n'
+                    '[teaching.teacher]\nkind = "human"\n'
                     '[teaching.teacher.human]\nwatch_mean_s = 30.0\naway_mean_s = inf\n'
                     'vigilance_tau_s = inf\n[[conditions]]\nname = "a"\n')
     condition = load_protocol(path).conditions[0]
