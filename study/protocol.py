@@ -178,6 +178,8 @@ class _Reader:
         self.preset_words: dict[type, str] = {}
         #: map files replaced by copies (see parse_protocol)
         self.map_copies: dict[str, Path] = {}
+        #: a run folder's resolved protocol (see parse_protocol)
+        self.recorded = False
 
     def fail(self, key_path: str, message: str) -> typing.NoReturn:
         line = self.lines.of(key_path)
@@ -227,6 +229,8 @@ class _Reader:
         key of every kind. A table without ``kind`` may set them for the conditions whose kind
         it is.
         """
+        if self.recorded:
+            return
         kind = values["kind"]
         defaults = TeacherConfig()
         for key in values:
@@ -324,11 +328,14 @@ _TOP_KEYS = ("name", "description", "seed", "experiments", "problems", *_CONDITI
 
 def parse_protocol(text: str, *, source: str, base_dir: Path | None = None,
                    default_name: str = "protocol",
-                   map_copies: Mapping[str, Path] | None = None) -> Protocol:
+                   map_copies: Mapping[str, Path] | None = None,
+                   recorded: bool = False) -> Protocol:
     """Parse and validate protocol text; ``base_dir`` resolves relative map paths.
 
     ``map_copies`` maps a map file's path to a copy to use instead (a run folder keeps the
-    maps its sessions ran on, see :func:`study.sweep.stored_protocol`).
+    maps its sessions ran on, see :func:`study.sweep.stored_protocol`). ``recorded``: a run
+    folder's resolved protocol, as an earlier version may have written it - a teacher that
+    names its kind beside another kind's settings (unread) is taken, not refused.
     """
     try:
         data = tomllib.loads(text)
@@ -336,6 +343,7 @@ def parse_protocol(text: str, *, source: str, base_dir: Path | None = None,
         raise ProtocolError(f"{source}: not valid TOML: {exc}") from None
     reader = _Reader(source, text, base_dir)
     reader.map_copies = dict(map_copies or {})
+    reader.recorded = recorded
     for key in data:
         if key not in _TOP_KEYS:
             reader.fail(key, _unknown_key(key, _TOP_KEYS))
@@ -568,10 +576,10 @@ def builtin_protocols() -> list[str]:
                   if p.name.endswith(".toml"))
 
 
-def load_protocol(spec: str | Path, *, map_copies: Mapping[str, Path] | None = None
-                  ) -> Protocol:
+def load_protocol(spec: str | Path, *, map_copies: Mapping[str, Path] | None = None,
+                  recorded: bool = False) -> Protocol:
     """Load a protocol file, or a built-in protocol by name (``quickstart``); ``map_copies``
-    as for :func:`parse_protocol`."""
+    and ``recorded`` as for :func:`parse_protocol`."""
     spec_str = str(spec)
     path = Path(spec_str)
     if not path.is_file() and spec_str in builtin_protocols():
@@ -590,7 +598,7 @@ def load_protocol(spec: str | Path, *, map_copies: Mapping[str, Path] | None = N
     except (OSError, UnicodeDecodeError) as exc:
         raise ProtocolError(f"{path}: cannot read the protocol file: {exc}") from None
     return parse_protocol(text, source=str(path), base_dir=path.parent, default_name=path.stem,
-                          map_copies=map_copies)
+                          map_copies=map_copies, recorded=recorded)
 
 
 # ------------------------------------------------------------------------------------------

@@ -360,7 +360,7 @@ def stored_protocol(folder: Path) -> Protocol:
             raise ProtocolError(f"{folder / 'protocol.toml'}: map file {spec}: expected the "
                                 f"cells this run started with (run.json), found others and no "
                                 f"copy in {folder / 'maps'}; put the map back as it was")
-    return load_protocol(folder / "protocol.toml", map_copies=copies)
+    return load_protocol(folder / "protocol.toml", map_copies=copies, recorded=True)
 
 
 def _cells_digest(spec: str) -> str | None:

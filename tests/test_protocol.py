@@ -378,3 +378,19 @@ def test_a_missing_protocol_file(tmp_path, capsys):
     assert main(["run", str(tmp_path)]) == 2  # a folder (of protocols, say)
     assert (f"protocol '{tmp_path}': expected a TOML file or a built-in protocol (quickstart), "
             f"found a folder") in capsys.readouterr().err
+
+
+def test_a_run_folder_s_protocol_from_before_the_kind_check_still_loads(tmp_path):
+    """Resolved protocols of earlier versions could carry another kind's settings beside a
+    teacher's kind (a protocol-wide human table inherited by an oracle condition): a run folder's
+    protocol.toml is taken as recorded; as a protocol to run, it is refused."""
+    from study.sweep import stored_protocol
+
+    text = dump_protocol(parse_protocol('[[conditions]]\nname = "a"\n', source="p")).replace(
+        "lapse_rate = 0.05", "lapse_rate = 0.2")
+    (tmp_path / "protocol.toml").write_text(text)
+    teacher = stored_protocol(tmp_path).conditions[0].teaching.teacher
+    assert teacher.kind.value == "oracle" and teacher.human.lapse_rate == 0.05  # (unread)
+    with pytest.raises(ProtocolError, match=r"conditions\[0\].teaching.teacher.human: a setting "
+                       r"of the 'human' teacher only, found with kind = 'oracle'"):
+        load_protocol(tmp_path / "protocol.toml")
