@@ -251,7 +251,10 @@ def learning_curve(problems: pd.DataFrame, conditions: list[str],
             row = {"condition": condition, "exploit_problems": checkpoint,
                    "experiments": int(curves["steps"].loc[checkpoint].notna().sum())}
             for column, curve in curves.items():
-                values = curve.loc[checkpoint].dropna()
+                # (a curve with NaN in every window at the checkpoint - a system error with no
+                # term - lacks the row: its mean is NaN, not an error)
+                values = (curve.loc[checkpoint].dropna() if checkpoint in curve.index
+                          else pd.Series(dtype=float))
                 row[f"{column}_mean"] = float(values.mean())
                 row[f"{column}_sd"] = float(values.std(ddof=1)) if len(values) > 1 else np.nan
             rows.append(row)

@@ -169,6 +169,25 @@ def test_a_checkpoint_not_every_experiment_reached_says_how_many_did():
     assert "| a | 0.100 (0.010) | 0.050 (2 of 3) |" in lines
 
 
+def test_a_checkpoint_whose_system_error_is_nan_everywhere_has_a_nan_mean():
+    """A system error with no term is NaN; a checkpoint where every experiment's window holds
+    one has no row in the system-error curve (it raised KeyError) - its mean is NaN, the steps'
+    are kept."""
+    from analysis.runs import learning_curve
+
+    rows = []
+    for experiment in (0, 1):
+        for k in range(120):
+            rows.append({"condition": "a", "experiment": experiment, "problem": 2 * k + 1,
+                         "phase": "exploit", "steps": 2 + experiment,
+                         "system_error": float("nan") if k == 10 else 0.1})
+    curve = learning_curve(pd.DataFrame(rows), ["a"], checkpoints=(50, 100)).set_index(
+        "exploit_problems")
+    assert curve.loc[50, "steps_mean"] == 2.5 and curve.loc[50, "experiments"] == 2
+    assert np.isnan(curve.loc[50, "system_error_mean"])
+    assert curve.loc[100, "system_error_mean"] == pytest.approx(0.1)
+
+
 def test_the_claims_table_gives_a_verdict_for_each_claim(analysed):
     result = analysed
     claims = pd.read_csv(result.folder / "claims.csv")
