@@ -12,7 +12,10 @@ counted as no effect (a quickstart run of 3 experiments read -26% at p = 0.38 as
 and an early ratio of about twice counts for "about twice as good" only when it is significant
 (two ratios in range at p = 0.14 and 0.16 read as "reproduced"). One reading was corrected: the
 amount of teaching is compared teacher by teacher (two teachers at one amount of trials read as
-two amounts).
+two amounts). A third rule towards caution (2026-12-24, after an audit; the README's runs have
+10 experiments and keep their verdicts): "more teaching helps more" needs two experiments of
+every condition, as the other claims' tests do (one experiment read "reproduced" from single
+values while the other three claims were not testable).
 """
 
 from __future__ import annotations
@@ -42,6 +45,9 @@ EARLY_ERROR_WINDOW = 250
 #: "about 80% after 500 problems" and "about 100% beyond 1000 problems".
 SPREAD_AT_500 = 0.65
 SPREAD_BEYOND_1000 = 0.95
+#: "partly": short of those, but taught rules hold at least this share beyond 1000 problems,
+#: more than at problem 100 (they spread, if not as far).
+SPREAD_PARTLY_BEYOND_1000 = 0.5
 SIGNIFICANCE = 0.05
 
 
@@ -68,6 +74,11 @@ class EarlyRow:
     p_better: float
     teacher: str = ""
     """Who taught (the teacher's name; '' for no teaching): amounts compare within a teacher."""
+    experiments: int = 0
+    """The experiments ``mean`` and ``ci95`` are over."""
+    paired: int = 0
+    """Of them, those no teaching has too: ``ratio`` and ``p_better`` are over these (fewer
+    than ``experiments`` in a run cut short)."""
 
 
 def ci95(values: np.ndarray) -> float:
@@ -112,10 +123,13 @@ def early_rows(run: Run) -> list[EarlyRow]:
     baseline, teaching = baseline_and_teaching(run)
     teachers = _teacher_names(run)
     rows = []
-    base = per_experiment(run.problems, baseline, "steps", first=WINDOW) if baseline else None
+    base = per_experiment(run.problems, baseline, "steps", first=WINDOW,
+                          planned=run.planned_exploit) if baseline else None
     for name, trials in ([(baseline, 0)] if baseline else []) + teaching:
-        values = per_experiment(run.problems, name, "steps", first=WINDOW)
+        values = per_experiment(run.problems, name, "steps", first=WINDOW,
+                                planned=run.planned_exploit).dropna()
         ratio = p_better = math.nan
+        paired = pd.DataFrame()
         if base is not None and name != baseline:
             paired = pd.concat([base, values], axis=1, join="inner").dropna()
             ratio = float(paired.iloc[:, 0].mean() / paired.iloc[:, 1].mean())
@@ -123,7 +137,8 @@ def early_rows(run: Run) -> list[EarlyRow]:
                 p_better = float(stats.ttest_rel(paired.iloc[:, 0], paired.iloc[:, 1],
                                                  alternative="greater").pvalue)
         rows.append(EarlyRow(name, trials, float(values.mean()), ci95(values.to_numpy()),
-                             ratio, p_better, "" if name == baseline else teachers[name]))
+                             ratio, p_better, "" if name == baseline else teachers[name],
+                             experiments=len(values), paired=len(paired)))
     return rows
 
 
@@ -204,12 +219,14 @@ def _error_claim(run: Run, baseline: str, teaching: list[tuple[str, int]]) -> Cl
     if exploit.empty:
         return Claim("error", _TEXTS["error"], "-", NOT_TESTABLE,
                      f"the run has no exploit problem of {baseline} to compare with")
-    early = min(EARLY_ERROR_WINDOW, int(exploit.groupby("experiment").size().min()))
+    early = min(EARLY_ERROR_WINDOW, run.planned_exploit)
     for window, label in ((EARLY_ERROR_WINDOW, f"first {early} exploit problems"),
                           (None, "whole run")):
-        base = per_experiment(run.problems, baseline, "system_error", first=window)
+        base = per_experiment(run.problems, baseline, "system_error", first=window,
+                              planned=run.planned_exploit)
         for name, _ in teaching:
-            values = per_experiment(run.problems, name, "system_error", first=window)
+            values = per_experiment(run.problems, name, "system_error", first=window,
+                                    planned=run.planned_exploit)
             paired = pd.concat([base, values], axis=1, join="inner").dropna()
             relative = float(paired.iloc[:, 1].mean() / paired.iloc[:, 0].mean() - 1.0)
             p = (float(stats.ttest_rel(paired.iloc[:, 1], paired.iloc[:, 0]).pvalue)
@@ -274,7 +291,7 @@ def _spread_claim(run: Run, teaching: list[tuple[str, int]]) -> Claim:
     grows = (rows["beyond_1000"] > rows["at_100"]).all()
     if at_500 >= SPREAD_AT_500 and beyond >= SPREAD_BEYOND_1000:
         verdict = REPRODUCED
-    elif grows and beyond >= 0.5:
+    elif grows and beyond >= SPREAD_PARTLY_BEYOND_1000:
         verdict = PARTLY
     else:
         verdict = NOT_REPRODUCED
@@ -308,6 +325,11 @@ def _amount_claim(early: list[EarlyRow]) -> Claim:
     if not testable:
         return Claim("amount", _TEXTS["amount"], measured, NOT_TESTABLE,
                      "needs no teaching and at least two amounts of teaching by one teacher")
+    if min(row.experiments for row in early) < 2:
+        # (an order of single values says nothing of the means: as the other claims, which
+        # need two experiments for their tests)
+        return Claim("amount", _TEXTS["amount"], measured, NOT_TESTABLE,
+                     "needs at least two experiments of every condition")
     found = []
     for teacher in testable:
         trials, means = amounts(teacher)

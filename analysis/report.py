@@ -59,7 +59,7 @@ def analyze(run_folder: Path, out: Path | None = None,
         optimum = None  # (one line would be one map's optimum only)
 
     baseline, teaching = C.baseline_and_teaching(run)
-    summary = summarize(run.problems, run.conditions)
+    summary = summarize(run.problems, run.conditions, planned=run.planned_exploit)
     summary.to_csv(out / "summary.csv", index=False)
     curve = learning_curve(run.problems, run.conditions)
     curve.to_csv(out / "curve.csv", index=False)
@@ -188,8 +188,11 @@ def _markdown(run: Run, summary: pd.DataFrame, curve: pd.DataFrame, early: list[
               "| condition | teaching trials | steps to food | 95% CI ± | no teaching / this | "
               "p (better than no teaching) |", "|---|---:|---:|---:|---:|---:|"]
     for r in early:
+        # (a run cut short: the ratio and p pair fewer experiments than the mean is over)
+        pairs = (f" ({r.paired} paired)" if not math.isnan(r.ratio)
+                 and r.paired < max(r.experiments, early[0].experiments) else "")
         lines.append(f"| {r.condition} | {r.trials} | {_fmt(r.mean)} | {_fmt(r.ci95)} | "
-                     f"{_fmt(r.ratio)} | {_fmt(r.p_better, 4)} |")
+                     f"{_fmt(r.ratio)}{pairs} | {_fmt(r.p_better, 4)} |")
     lines += ["", "## The paper's claims", "",
               "| claim | measured here | verdict |", "|---|---|---|"]
     for c in verdicts:
@@ -198,12 +201,16 @@ def _markdown(run: Run, summary: pd.DataFrame, curve: pd.DataFrame, early: list[
     for c in verdicts:
         lines += [f"- **{c.claim}** {c.why}"]
     lines += ["", f"Verdict thresholds (in `analysis/claims.py`; the values fixed before looking "
-              f"at runs, two rules added after, towards caution, as it says): about twice = "
+              f"at runs, three rules added after, towards caution, as it says): about twice = "
               f"ratio in {list(C.TWICE_RANGE)} with p < {C.SIGNIFICANCE}; a visible effect "
               f"on system error = a change of at least {C.VISIBLE_ERROR_CHANGE:.0%} with p < "
               f"{C.SIGNIFICANCE} (one as large without it: not testable with the run); about "
               f"80% = at least {C.SPREAD_AT_500:.0%}, about 100% = at least "
-              f"{C.SPREAD_BEYOND_1000:.0%}. Never tuned towards the paper.", ""]
+              f"{C.SPREAD_BEYOND_1000:.0%} (both by macroclassifiers and by numerosity; partly: "
+              f"at least {C.SPREAD_PARTLY_BEYOND_1000:.0%} beyond 1000 and more than at problem "
+              f"100); more teaching helps more = early steps lower with every added amount of "
+              f"teaching, teacher by teacher (partly: Spearman rho < 0 for every teacher). "
+              f"Never tuned towards the paper.", ""]
     if not spread.empty:
         lines += ["## Spread of taught rules (share of the population)", "",
                   "| condition | by | problem 0 | 100 | 500 | 1000 | beyond 1000 |",

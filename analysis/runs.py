@@ -20,7 +20,7 @@ from study.errors import RunFolderError, StudyError
 from study.protocol import Protocol
 from study.recording.files import live_session_status
 from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, read_events
-from study.results import PROBLEM_SCHEMA, t_quantile_975
+from study.results import PROBLEM_SCHEMA, t_quantile_975, windowed
 from study.sweep import CUT_FOLDER, read_record, stored_protocol
 
 #: Moving-average window of the literature's learning curves (exploit problems).
@@ -47,6 +47,11 @@ class Run:
         time of its ``teacher_gone`` event (their time up, the trials done or the budget used).
         Sessions without one - no teacher, or cut short before - are absent."""
         return teacher_left_times(self.folder)
+
+    @property
+    def planned_exploit(self) -> int:
+        """The exploit problems of a whole experiment (the odd problems)."""
+        return self.protocol.problems // 2
 
     @cached_property
     def conditions(self) -> list[str]:
@@ -273,16 +278,19 @@ def taught_share(problems: pd.DataFrame, condition: str, by: str) -> pd.DataFram
 
 
 def per_experiment(problems: pd.DataFrame, condition: str, column: str, first: int | None = None,
-                   last: int | None = None, untaught: bool = False) -> pd.Series:
+                   last: int | None = None, untaught: bool = False,
+                   planned: int | None = None) -> pd.Series:
     """Per experiment, the mean of ``column`` over its first or last N exploit problems (or all);
-    ``untaught``: over those of them the teacher taught no step in (the window stays the same)."""
+    ``untaught``: over those of them the teacher taught no step in (the window stays the same);
+    ``planned``: the exploit problems an experiment has when whole - one cut short is left out
+    of a window it does not fill (:func:`study.results.windowed`), and of "all"."""
     rows = problems[(problems["condition"] == condition) & (problems["phase"] == "exploit")]
     rows = rows.sort_values(["experiment", "problem"])
-    groups = rows.groupby("experiment")
-    if first is not None:
-        rows = groups.head(first)
-    elif last is not None:
-        rows = groups.tail(last)
+    if first is not None or last is not None:
+        rows = windowed(rows, first, last, planned)
+    elif planned is not None:  # (all of them: of the whole experiments)
+        counts = rows.groupby("experiment").size()
+        rows = rows[rows["experiment"].isin(counts.index[counts >= planned])]
     if untaught:
         rows = rows[rows["taught"] == 0]
     return rows.groupby("experiment")[column].mean()

@@ -61,12 +61,15 @@ def condition_table(run: Run, load: pd.DataFrame) -> pd.DataFrame:
         # (no teaching uses no budget, whatever the protocol's top level set for the others)
         budget = (0 if teaching.timing is Timing.NONE else
                   teaching.trials if teaching.timing is Timing.PRE else teaching.budget)
-        early = per_experiment(run.problems, condition.name, "steps", first=WINDOW)
+        early = per_experiment(run.problems, condition.name, "steps", first=WINDOW,
+                               planned=run.planned_exploit)
         # The same early window without the problems the teacher taught in: passive and
         # anytime teaching teach within exploit problems, so the plain figure includes the
         # teacher's own driving.
-        own = per_experiment(run.problems, condition.name, "steps", first=WINDOW, untaught=True)
-        last = per_experiment(run.problems, condition.name, "steps", last=WINDOW)
+        own = per_experiment(run.problems, condition.name, "steps", first=WINDOW, untaught=True,
+                             planned=run.planned_exploit)
+        last = per_experiment(run.problems, condition.name, "steps", last=WINDOW,
+                              planned=run.planned_exploit)
         # The teacher's part: exploit problems that ended before the teacher left - when their
         # time ran out, or before it when the trials were done or the budget used.
         mine = run.problems[(run.problems["condition"] == condition.name)
@@ -92,7 +95,9 @@ def condition_table(run: Run, load: pd.DataFrame) -> pd.DataFrame:
 
 
 def pareto(table: pd.DataFrame, x: str = "load_index", y: str = "early_steps") -> pd.DataFrame:
-    """Conditions that no other beats on both lower load and fewer early steps."""
+    """Conditions that no other beats on both lower load and fewer early steps (a condition
+    without one of the two - a run too short for an exploit problem - is on no frontier)."""
+    table = table.dropna(subset=[x, y])
     keep = []
     for i, row in table.iterrows():
         dominated = ((table[x] <= row[x]) & (table[y] <= row[y])
@@ -114,8 +119,8 @@ class Target:
 
 
 def cheapest(table: pd.DataFrame, target_steps: float | None) -> Target:
-    """The reaching condition with the lowest load index (the default target: 25% below no
-    teaching's early steps)."""
+    """The reaching condition with the lowest load index, of two at one load the one with fewer
+    early steps (the default target: 25% below no teaching's early steps)."""
     if target_steps is None:
         set_by = f"default: {1 - DEFAULT_TARGET_SHARE:.0%} fewer early steps than no teaching"
         baseline = table[table["timing"] == "none"]
@@ -134,8 +139,10 @@ def cheapest(table: pd.DataFrame, target_steps: float | None) -> Target:
     reaching = table[(table["timing"] != "none") & (table["early_steps"] <= target_steps)]
     if reaching.empty:
         return Target(target_steps, how, None, 0, set_by)
-    return Target(target_steps, how, reaching.sort_values("load_index").iloc[0], len(reaching),
-                  set_by)
+    # (of two at one load, the one with fewer early steps; a stable sort keeps the table's
+    # order beyond that)
+    best = reaching.sort_values(["load_index", "early_steps"], kind="stable").iloc[0]
+    return Target(target_steps, how, best, len(reaching), set_by)
 
 
 def target_table(target: Target, table: pd.DataFrame) -> pd.DataFrame:

@@ -124,11 +124,27 @@ def mean_ci95(values) -> tuple[float, float]:
     return mean, t_quantile_975(array.size - 1) * sem
 
 
-def summarize(problems: pd.DataFrame, conditions: list[str] | None = None) -> pd.DataFrame:
+def windowed(exploit: pd.DataFrame, first: int | None, last: int | None,
+             planned: int | None) -> pd.DataFrame:
+    """The first or last N rows of each experiment's exploit problems (in table order), of the
+    experiments that have them: with the exploit problems ``planned`` per experiment, one
+    cut short is left out of "last N" (its last problems are not the run's), and out of "first
+    N" when it has fewer than N of the run's (a run shorter than N: all it planned)."""
+    if planned is not None:
+        counts = exploit.groupby("experiment").size()
+        need = planned if last is not None else min(first, planned)
+        exploit = exploit[exploit["experiment"].isin(counts.index[counts >= need])]
+    groups = exploit.groupby("experiment", sort=True)
+    return groups.head(first) if first is not None else groups.tail(last)
+
+
+def summarize(problems: pd.DataFrame, conditions: list[str] | None = None,
+              planned: int | None = None) -> pd.DataFrame:
     """Per condition: early and late exploit steps to food and system error, population size.
 
     Each figure is the mean over experiments (with a 95% interval) of a per-experiment mean over
-    the first or last :data:`WINDOW` exploit problems.
+    the first or last :data:`WINDOW` exploit problems; with the exploit problems ``planned`` per
+    experiment, of the experiments that have them (see :func:`windowed`).
     """
     exploit = problems[problems["phase"] == "exploit"]
     order = conditions or list(dict.fromkeys(problems["condition"]))
@@ -137,9 +153,8 @@ def summarize(problems: pd.DataFrame, conditions: list[str] | None = None) -> pd
         runs = exploit[exploit["condition"] == condition]
         if runs.empty:
             continue
-        per_experiment = runs.groupby("experiment", sort=True)
-        first = per_experiment.head(WINDOW).groupby("experiment")
-        last = per_experiment.tail(WINDOW).groupby("experiment")
+        first = windowed(runs, WINDOW, None, planned).groupby("experiment")
+        last = windowed(runs, None, WINDOW, planned).groupby("experiment")
         row = {"condition": condition, "experiments": int(runs["experiment"].nunique())}
         for label, group, column in (("steps_first50", first, "steps"),
                                      ("steps_last50", last, "steps"),

@@ -188,6 +188,31 @@ def test_a_checkpoint_whose_system_error_is_nan_everywhere_has_a_nan_mean():
     assert curve.loc[100, "system_error_mean"] == pytest.approx(0.1)
 
 
+def test_an_experiment_cut_short_is_left_out_of_the_windows_it_does_not_fill():
+    """Experiment 0 is whole (60 exploit problems, steps 2 then 1 after its 50th), experiment 1
+    cut after 10 (steps 9): its 10 are no 'first 50', and its last problems are not the run's."""
+    from analysis.runs import per_experiment
+    from study.results import summarize
+
+    rows = [{"condition": "a", "experiment": 0, "problem": 2 * k + 1, "phase": "exploit",
+             "steps": 2 if k < 50 else 1, "system_error": 0.1, "macro": 10} for k in range(60)]
+    rows += [{"condition": "a", "experiment": 1, "problem": 2 * k + 1, "phase": "exploit",
+              "steps": 9, "system_error": 0.5, "macro": 10} for k in range(10)]
+    table = pd.DataFrame(rows)
+    whole = summarize(table, planned=60).iloc[0]
+    # last 50: 40 problems of 2 steps and 10 of 1
+    assert [whole["steps_first50"], whole["steps_last50"], whole["error_last50"]] == \
+        pytest.approx([2.0, 1.8, 0.1])
+    assert whole["experiments"] == 2
+    blind = summarize(table).iloc[0]  # (no plan: every experiment as far as it goes)
+    assert blind["steps_first50"] == pytest.approx((2.0 + 9.0) / 2)
+    assert per_experiment(table, "a", "steps", first=50, planned=60).to_dict() == {0: 2.0}
+    assert per_experiment(table, "a", "steps", planned=60).to_dict() == {0: 110 / 60}
+    # a run planned shorter than the window: every experiment that has all it planned
+    assert per_experiment(table, "a", "steps", first=50, planned=10).to_dict() == {0: 2.0,
+                                                                                   1: 9.0}
+
+
 def test_the_claims_table_gives_a_verdict_for_each_claim(analysed):
     result = analysed
     claims = pd.read_csv(result.folder / "claims.csv")
@@ -227,8 +252,10 @@ def test_no_visible_effect_on_system_error_is_not_read_off_a_test_without_power(
                          r"\(-3\d%\), pre-5 over the whole run \(-3\d%\)\.$", claim.why), claim.why
 
 
-def _row(condition, trials, mean, teacher="oracle", ratio=float("nan"), p=float("nan")):
-    return C.EarlyRow(condition, trials, mean, 0.1, ratio, p, teacher)
+def _row(condition, trials, mean, teacher="oracle", ratio=float("nan"), p=float("nan"),
+         experiments=3):
+    return C.EarlyRow(condition, trials, mean, 0.1, ratio, p, teacher, experiments=experiments,
+                      paired=experiments)
 
 
 def test_amounts_of_teaching_are_compared_teacher_by_teacher():
@@ -249,6 +276,21 @@ def test_amounts_of_teaching_are_compared_teacher_by_teacher():
     assert claim.verdict == "partly reproduced"
     assert "b: Spearman rho = -0.50; they do not fall at every step; the lowest is at 5 " \
         "trials" in claim.why
+
+
+def test_more_teaching_helps_more_is_not_read_off_single_experiments():
+    """One experiment a condition: falling single values are no finding (it read
+    'reproduced' while the other claims were not testable)."""
+    rows = [_row("none", 0, 6.97, teacher="", experiments=1), _row("a-5", 5, 5.0, experiments=1),
+            _row("a-20", 20, 3.0, experiments=1)]
+    claim = C._amount_claim(rows)
+    assert claim.verdict == "not testable with this run"
+    assert claim.why == "needs at least two experiments of every condition"
+    assert claim.measured == "0 trials: 6.97, 5 trials: 5.00, 20 trials: 3.00"
+    rows[0] = _row("none", 0, 6.97, teacher="", experiments=2)
+    assert C._amount_claim(rows).verdict == "not testable with this run"  # a-5, a-20: one each
+    rows = [_row(r.condition, r.trials, r.mean, teacher=r.teacher, experiments=2) for r in rows]
+    assert C._amount_claim(rows).verdict == "reproduced"
 
 
 def _spread_run(macro: tuple[float, float, float], micro: tuple[float, float, float]) -> Run:
@@ -382,6 +424,30 @@ def test_a_run_cut_short_is_analysed_from_its_finished_sessions(run_folder, tmp_
     assert main(["analyze", str(cut)]) == 0
     first = capsys.readouterr().out.splitlines()[0]
     assert first.startswith("This run was cut short (") and "cover the finished sessions" in first
+
+
+def test_a_ratio_over_fewer_experiments_than_the_means_says_how_many_it_pairs(run_folder,
+                                                                           tmp_path):
+    """Cut short without no teaching's experiment 0: pre-5's mean is of its 3 experiments, its
+    ratio and p of the 2 that no teaching has too, which the report says beside the ratio."""
+    cut = tmp_path / "cut"
+    shutil.copytree(run_folder, cut)
+    (cut / "problems.parquet").unlink()
+    (cut / "sessions" / "no-teaching__000.parquet").unlink()
+    result = analyze(cut)
+    early = pd.read_csv(result.folder / "early.csv").set_index("condition")
+    assert early.loc["pre-5", ["experiments", "paired"]].tolist() == [3, 2]
+    assert early.loc["no-teaching", "experiments"] == 2
+    table = read_table(run_folder / "problems.parquet")
+    exploit = table[table["phase"] == "exploit"].sort_values(["experiment", "problem"])
+    firsts = exploit.groupby(["condition", "experiment"]).head(50).groupby(
+        ["condition", "experiment"])["steps"].mean()
+    assert early.loc["pre-5", "ratio"] == pytest.approx(
+        firsts["no-teaching"].loc[[1, 2]].mean() / firsts["pre-5"].loc[[1, 2]].mean())
+    assert early.loc["pre-5", "mean"] == pytest.approx(firsts["pre-5"].mean())
+    report = result.report.read_text()
+    assert f"| {early.loc['pre-5', 'ratio']:.2f} (2 paired) |" in report
+    assert "(3 paired)" not in report and report.count("paired) |") == 2  # pre-5 and pre-20
 
 
 def test_the_clock_figure_and_load_labels_follow_each_teachers_conditions():
@@ -576,6 +642,19 @@ def test_the_pareto_frontier_is_every_condition_not_dominated():
     assert set(frontier["condition"]) == _not_dominated(table) == {"none", "b", "d", "d-again",
                                                                    "g"}
     assert frontier["load_index"].tolist() == [0.0, 0.1, 0.3, 0.3, 0.6]  # by load
+    # a condition without early steps (too short a run) beats nothing and is on no frontier
+    short = pd.concat([table, pd.DataFrame([("x", 0.0, float("nan"))], columns=table.columns)])
+    assert set(pareto(short)["condition"]) == {"none", "b", "d", "d-again", "g"}
+
+
+def test_of_two_at_one_load_the_target_takes_the_one_with_fewer_early_steps():
+    from analysis.timing import cheapest
+
+    table = pd.DataFrame([("none", "none", 0.0, 8.0), ("a", "pre", 0.02, 5.5),
+                          ("b", "anytime", 0.02, 4.0), ("c", "anytime", 0.05, 3.0)],
+                         columns=["condition", "timing", "load_index", "early_steps"])
+    target = cheapest(table, 6.0)
+    assert target.cheapest["condition"] == "b" and target.reached == 3
 
 
 def test_the_pareto_frontier_is_not_dominated(timing_run):
