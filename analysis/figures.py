@@ -130,16 +130,30 @@ def taught_spread(run: Run, path: Path, conditions: list[str]) -> Path:
     return _save(fig, path)
 
 
-def teaching_amount(early: list[tuple[str, int, float, float]], path: Path,
+def teaching_amount(early: list[tuple[str, int, float, float, str]], path: Path,
                     title: str) -> Path:
-    """Early steps to food (first 50 exploit problems) against the number of teaching trials."""
+    """Early steps to food (first 50 exploit problems) against the number of teaching trials:
+    rows of (condition, trials, mean, 95% half-width, teacher), no teaching's (teacher "")
+    first; one line per teacher, each from no teaching (two teachers' conditions on one line
+    zig-zagged between them)."""
     fig, ax = plt.subplots(figsize=(8, 5))
-    trials = np.array([t for _, t, _, _ in early], dtype=float)
-    means = np.array([m for _, _, m, _ in early])
-    halves = np.nan_to_num(np.array([h for _, _, _, h in early]))
-    ax.errorbar(trials, means, yerr=halves, fmt="o-", capsize=4, color="tab:blue")
-    for name, t, m, _ in early:
-        ax.annotate(name, (t, m), textcoords="offset points", xytext=(6, 6), fontsize=9)
+    base = [row for row in early if not row[4]]
+    teachers = list(dict.fromkeys(row[4] for row in early if row[4])) or [""]
+    colors = plt.cm.tab10(np.arange(len(teachers)) % 10)
+    for color, teacher in zip(colors, teachers):
+        rows = base + sorted((row for row in early if row[4] == teacher and teacher),
+                             key=lambda row: row[1])
+        trials = np.array([row[1] for row in rows], dtype=float)
+        means = np.array([row[2] for row in rows])
+        halves = np.nan_to_num(np.array([row[3] for row in rows]))
+        ax.errorbar(trials, means, yerr=halves, fmt="o-", capsize=4, color=color,
+                    label=teacher or None)
+    several = len(teachers) > 1
+    for name, t, m, _, teacher in early:
+        if not (several and teacher):  # (the legend and the axis name them: labels would clash)
+            ax.annotate(name, (t, m), textcoords="offset points", xytext=(6, 6), fontsize=9)
+    if several:
+        ax.legend(title="teacher", loc="upper right")
     ax.set_xlabel("teaching trials before autonomous learning")
     ax.set_ylabel(f"steps to food, first {WINDOW} exploit problems")
     ax.set_title(title)

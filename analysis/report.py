@@ -80,7 +80,7 @@ def analyze(run_folder: Path, out: Path | None = None,
                                           [name for name, _ in teaching]))
     if early:
         made.append(figures.teaching_amount(
-            [(r.condition, r.trials, r.mean, r.ci95) for r in early],
+            [(r.condition, r.trials, r.mean, r.ci95, r.teacher) for r in early],
             out / "teaching_amount.png",
             f"{run.protocol.name}: early performance against the amount of teaching"))
     extra: list[str] = []

@@ -101,6 +101,25 @@ def test_figures_are_readable_pngs_that_draw_the_tables_numbers(run_folder, anal
     assert points.get_ydata() == pytest.approx(early["mean"].to_numpy())
 
 
+def test_the_amount_figure_draws_one_line_per_teacher_from_no_teaching(tmp_path, monkeypatch):
+    from analysis import figures
+
+    drawn = {}
+    monkeypatch.setattr(figures, "_save", lambda fig, path: drawn.setdefault("fig", fig))
+    early = [("none", 0, 6.0, 1.0, ""), ("pre-5-a", 5, 4.0, 0.5, "a"),
+             ("pre-5-b", 5, 5.0, 0.5, "b"), ("pre-20-a", 20, 3.0, 0.4, "a"),
+             ("pre-20-b", 20, 3.5, 0.4, "b")]
+    figures.teaching_amount(early, tmp_path / "amount.png", "two teachers")
+    (ax,) = drawn["fig"].axes
+    assert [c.get_label() for c in ax.containers] == ["a", "b"]
+    for teacher, means in (("a", [6.0, 4.0, 3.0]), ("b", [6.0, 5.0, 3.5])):
+        (line,) = [bars.lines[0] for bars in ax.containers if bars.get_label() == teacher]
+        assert line.get_xdata().tolist() == [0, 5, 20]
+        assert line.get_ydata().tolist() == means
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["a", "b"]
+    assert [t.get_text() for t in ax.texts] == ["none"]  # (the legend names the others)
+
+
 def test_the_reports_numbers_come_from_the_table(run_folder, analysed):
     result = analysed
     table = read_table(run_folder / "problems.parquet")
