@@ -276,13 +276,15 @@ def spread_rows(run: Run, teaching: list[tuple[str, int]]) -> pd.DataFrame:
 
 
 def _spread_claim(run: Run, teaching: list[tuple[str, int]]) -> Claim:
-    chosen = min(teaching, key=lambda item: abs(item[1] - 10))
-    rows = spread_rows(run, [chosen])
-    if rows.empty or math.isnan(rows["beyond_1000"].iloc[0]):
+    # every condition of the amount closest to 10 trials (one per teacher, say): each must hold
+    trials = min(teaching, key=lambda item: abs(item[1] - 10))[1]
+    chosen = [item for item in teaching if item[1] == trials]
+    rows = spread_rows(run, chosen)
+    if rows.empty or rows["beyond_1000"].isna().any():
         return Claim("spread", _TEXTS["spread"], "-", NOT_TESTABLE,
                      "the run is shorter than 1000 problems")
     measured = "; ".join(
-        f"{chosen[0]} by {'macroclassifiers' if r.by == 'macro' else 'numerosity'}: "
+        f"{r.condition} by {'macroclassifiers' if r.by == 'macro' else 'numerosity'}: "
         f"{r.at_0:.0%} at problem 0, {r.at_100:.0%} at 100, {r.at_500:.0%} at 500, "
         f"{r.at_1000:.0%} at 1000, {r.beyond_1000:.0%} beyond 1000"
         for r in rows.itertuples())
@@ -295,7 +297,10 @@ def _spread_claim(run: Run, teaching: list[tuple[str, int]]) -> Claim:
         verdict = PARTLY
     else:
         verdict = NOT_REPRODUCED
-    note = "" if chosen[1] == 10 else f" (no 10-trial condition: {chosen[0]} is the closest)"
+    names = ", ".join(name for name, _ in chosen)
+    note = ("" if trials == 10 else
+            f" (no 10-trial condition: {names} {'is' if len(chosen) == 1 else 'are'} the "
+            f"closest)")
     why = (f"'About 80%' is read as at least {SPREAD_AT_500:.0%} at problem 500 and 'about 100%' "
            f"as at least {SPREAD_BEYOND_1000:.0%} on average beyond problem 1000{note}. The share "
            f"starts at the taught rules' share of the first population, drops while covering "

@@ -355,6 +355,27 @@ def test_the_spread_claim_reads_the_shares_at_500_and_beyond_1000(macro, micro, 
                                      f"1000, {macro[2]:.0%} beyond 1000; pre-10 by numerosity")
 
 
+def test_the_spread_claim_holds_every_teachers_10_trial_condition():
+    """Two teachers' pre-10 conditions: the claim is as good as the weaker one's shares (it
+    took the first alone, whatever the second did)."""
+    strong = _spread_run((0.4, 0.66, 0.96), (0.4, 0.66, 0.96)).problems.assign(
+        condition="pre-10-a")
+    weak = _spread_run((0.4, 0.64, 0.96), (0.4, 0.64, 0.96)).problems.assign(
+        condition="pre-10-b")
+    protocol = Protocol(name="spread", conditions=tuple(
+        Condition(name=name, teaching=TeachingConfig(timing=Timing.PRE, trials=10))
+        for name in ("pre-10-a", "pre-10-b")))
+    run = Run(folder=Path("."), protocol=protocol, problems=pd.concat([strong, weak]),
+              record={}, complete=True)
+    claim = C._spread_claim(run, [("pre-10-a", 10), ("pre-10-b", 10), ("pre-20", 20)])
+    assert claim.verdict == "partly reproduced", claim.why
+    assert claim.why.endswith("at problem 500 it is 64%, beyond 1000 96%.")
+    assert "pre-10-a by numerosity" in claim.measured and "pre-10-b by numerosity" in \
+        claim.measured and "pre-20" not in claim.measured
+    alone = C._spread_claim(run, [("pre-10-a", 10)])
+    assert alone.verdict == "reproduced"
+
+
 def test_about_twice_counts_only_when_it_is_significant(run_folder):
     """Ratios of about twice that the run cannot tell from no effect are not confirmed (two at
     p = 0.14 and 0.16 read as 'reproduced')."""
