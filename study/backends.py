@@ -34,6 +34,8 @@ LOCAL = "local"
 SCHEDULER_ADDRESS_ENV = "DASK_SCHEDULER_ADDRESS"
 #: How long to try to reach a Dask scheduler before giving up.
 CONNECT_TIMEOUT_S = 15
+#: How much longer than that to wait for the handshake of something that listens there.
+HANDSHAKE_GRACE_S = 10
 
 
 class InlineExecutor(cf.Executor):
@@ -216,12 +218,7 @@ def _dask(spec: BackendSpec) -> Iterator[Backend]:
             client = Client(cluster)
             name = f"local Dask cluster ({workers} workers)"
         else:
-            try:
-                client = Client(spec.cluster, timeout=CONNECT_TIMEOUT_S)
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise StudyError(f"{spec.cluster_option}: could not reach a Dask scheduler "
-                                 f"there ({exc}); start one with 'dask scheduler', or check "
-                                 f"the address") from None
+            client = _connect(Client, spec)
             name = f"Dask cluster at {spec.cluster}"
         # Ctrl-C cancels the client's pending calls on its way out, and Dask's event loop
         # thread logs the streams closed by that at once - before the sweep's own handler could
@@ -325,6 +322,41 @@ def _study_version() -> str:
         return metadata.version("ics-study")
     except metadata.PackageNotFoundError:
         return "unknown"
+
+
+def _connect(client_class, spec: BackendSpec):
+    """A client of the Dask scheduler at ``spec.cluster``, or one line saying why not.
+
+    Dask's own timeout covers an address where nothing listens; something that listens but
+    does not speak Dask's protocol (the dashboard's port, a web server) holds the handshake for
+    ever, so the connection is waited for here, in a thread of its own. Whatever else the
+    attempt raises (a worker's address, a TLS address without certificates) is said too.
+    """
+    outcome: dict[str, object] = {}
+
+    def connect() -> None:
+        try:
+            outcome["client"] = client_class(spec.cluster, timeout=CONNECT_TIMEOUT_S)
+        except Exception as exc:  # noqa: BLE001 - every failure is said in one line below
+            outcome["error"] = exc
+
+    attempt = threading.Thread(target=connect, name="dask-connect", daemon=True)
+    attempt.start()
+    attempt.join(CONNECT_TIMEOUT_S + HANDSHAKE_GRACE_S)
+    where = f"{spec.cluster_option}: could not reach a Dask scheduler there"
+    if "client" in outcome:
+        return outcome["client"]
+    if "error" in outcome:
+        exc = outcome["error"]
+        said = str(exc) or type(exc).__name__
+        if not isinstance(exc, (OSError, TimeoutError, ValueError)):
+            said = f"{type(exc).__name__}: {said}"
+        raise StudyError(f"{where} ({said}); start one with 'dask scheduler', or check the "
+                         f"address")
+    # (the thread is left to the process's end: a daemon, it holds nothing the run needs)
+    raise StudyError(f"{where}: something answers at that address but gave no Dask handshake "
+                     f"in {CONNECT_TIMEOUT_S + HANDSHAKE_GRACE_S} s (a dashboard or web "
+                     f"server? a scheduler listens on port 8786 unless told otherwise)")
 
 
 def _check_workers(client, asked: str) -> None:

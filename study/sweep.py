@@ -27,6 +27,7 @@ import contextlib
 import datetime as dt
 import errno
 import hashlib
+import itertools
 import json
 import os
 import platform
@@ -419,43 +420,73 @@ def stream_sessions(protocol: Protocol, todo: list[Job], folder: Path, backend: 
     queue = deque(todo)
     pending: dict[cf.Future, Job] = {}
     deaths: Counter[Job] = Counter()
+    submitted: dict[Job, int] = {}  # when each session in flight was handed to the backend
+    order = itertools.count()
 
-    def submit_more() -> None:
+    def submit_more() -> Job | None:
+        """Fill the window; return the session the pool refused because it broke meanwhile
+        (a worker died between two results), put back at the front of the queue."""
         window = 2 * backend.slots() + 2
         while queue and len(pending) < window:
             job = queue.popleft()
             plan = recording_plan(protocol, job, folder, viewer)
-            pending[backend.executor.submit(run_job, protocol, job, plan,
-                                            backend.ships_files)] = job
+            try:
+                future = backend.executor.submit(run_job, protocol, job, plan,
+                                                 backend.ships_files)
+            except Exception:
+                # A pool broken a moment earlier fails here in more ways than BrokenProcessPool
+                # (its closed wake-up pipe: OSError "handle is closed"; a replacement worker
+                # spawned with its closed pipes: ValueError "bad value(s) in fds_to_keep"): it
+                # is restarted as broken - the deaths counted bound the retries. Any other
+                # backend's error is its own.
+                if backend.restart is None:
+                    raise
+                queue.appendleft(job)
+                return job
+            submitted[job] = next(order)
+            pending[future] = job
+        return None
 
     try:
-        submit_more()
-        while pending:
-            done, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+        refused = submit_more()
+        while pending or refused is not None:
             lost: list[Job] = []
-            for future in sorted(done, key=lambda f: _order(pending[f])):
-                job = pending.pop(future)
-                try:
-                    outcome = _Outcome(job, tables=future.result())
-                except BrokenProcessPool:
-                    lost.append(job)
-                    continue
-                except Exception as exc:  # noqa: BLE001 - reported with its session
-                    outcome = _Outcome(job, error=exc)
-                yield outcome
-            if lost and backend.restart is not None:
-                # every session in flight on the broken pool is lost with it
+            if pending:
+                done, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+                for future in sorted(done, key=lambda f: _order(pending[f])):
+                    job = pending.pop(future)
+                    try:
+                        outcome = _Outcome(job, tables=future.result())
+                    except BrokenProcessPool:
+                        lost.append(job)
+                        continue
+                    except Exception as exc:  # noqa: BLE001 - reported with its session
+                        outcome = _Outcome(job, error=exc)
+                    yield outcome
+            if (lost or refused is not None) and backend.restart is not None:
+                # every session in flight on the broken pool is lost with it; a death counts
+                # against those a worker had taken - the pool hands sessions out in the order
+                # they were submitted, so the oldest, one a worker - not against those still
+                # queued, which never ran (a pool that broke with none in flight: against
+                # the next, so that workers that die as they start end the sweep)
                 lost += list(pending.values())
                 pending.clear()
+                if not lost:
+                    lost = [queue.popleft()]
+                    submitted[lost[0]] = next(order)
                 backend.restart()
+                running = set(sorted(lost, key=submitted.__getitem__)[:backend.slots()])
                 for job in sorted(lost, key=_order, reverse=True):
+                    if job not in running:
+                        queue.appendleft(job)
+                        continue
                     deaths[job] += 1
                     if deaths[job] >= MAX_WORKER_DEATHS:
                         yield _Outcome(job, error=RuntimeError(
                             f"its worker process died {deaths[job]} times"))
                     else:
                         queue.appendleft(job)
-            submit_more()
+            refused = submit_more()
     finally:
         for future in pending:
             future.cancel()
@@ -483,11 +514,20 @@ def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path 
                          f"of a viewer running elsewhere (--viewer URL), or replay the .rrd "
                          f"sessions later")
     started = time.perf_counter()
+    made = run_dir is None or not Path(run_dir).exists()
     folder = new_run_folder(out, protocol) if run_dir is None else Path(run_dir)
     open_run_folder(folder, protocol)
-    with _run_lock(folder):
-        return _run_into(folder, protocol, spec, replayed, progress=progress, viewer=viewer,
-                         started=started)
+    try:
+        with _run_lock(folder):
+            return _run_into(folder, protocol, spec, replayed, progress=progress,
+                             viewer=viewer, started=started)
+    except BaseException:
+        # A run stopped before it wrote its record (no scheduler at the address, Ctrl-C while
+        # a cluster starts) leaves nothing in a folder it made: no empty run folder is left to
+        # be taken for the newest run.
+        if made and not (folder / "run.json").exists():
+            shutil.rmtree(folder, ignore_errors=True)
+        raise
 
 
 @contextlib.contextmanager

@@ -225,6 +225,49 @@ def test_an_unreachable_scheduler_is_a_clear_error(tmp_path, capsys, monkeypatch
     err = capsys.readouterr().err
     assert err.startswith("study: error: DASK_SCHEDULER_ADDRESS=tcp://127.0.0.1:9: could not "
                           "reach a Dask scheduler there ("), err
+    # nothing ran: the folder it made is not left behind, nor one it named for itself
+    assert not (tmp_path / "env").exists()
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--experiments", "1", "--problems", "5", "--quiet", "--no-analyze"]) == 2
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+def test_a_listener_that_is_no_scheduler_is_a_clear_error_not_a_hang(tmp_path):
+    """Something that accepts the connection and says nothing (a dashboard port mistaken for
+    the scheduler's) held Dask's handshake for ever; a TLS address without certificates raised
+    a TypeError with its traceback. (Run as the command runs, in a process of its own: the
+    attempt left waiting holds Dask's event loop until the process ends.)"""
+    import socket
+
+    from study.backends import CONNECT_TIMEOUT_S, HANDSHAKE_GRACE_S
+
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen()
+    address = f"tcp://127.0.0.1:{listener.getsockname()[1]}"
+    args = ["--experiments", "1", "--problems", "5", "--quiet", "--no-analyze"]
+
+    def study_run(*more: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "study", "run", *more, *args],
+                              capture_output=True, text=True, timeout=120)
+
+    try:
+        begin = time.monotonic()
+        silent = study_run("--run-dir", str(tmp_path / "silent"), "--cluster", address)
+        took = time.monotonic() - begin
+    finally:
+        listener.close()
+    waited = CONNECT_TIMEOUT_S + HANDSHAKE_GRACE_S
+    assert silent.returncode == 2 and took < waited + 30, (took, silent.stderr)
+    assert silent.stderr == (f"study: error: --cluster {address}: could not reach a Dask "
+                             f"scheduler there: something answers at that address but gave "
+                             f"no Dask handshake in {waited} s (a dashboard or web server? a "
+                             f"scheduler listens on port 8786 unless told otherwise)\n")
+    assert not (tmp_path / "silent").exists()
+    tls = study_run("--run-dir", str(tmp_path / "tls"), "--cluster", "tls://127.0.0.1:9")
+    assert tls.returncode == 2 and len(tls.stderr.splitlines()) == 1, tls.stderr
+    assert tls.stderr.startswith("study: error: --cluster tls://127.0.0.1:9: could not reach a "
+                                 "Dask scheduler there (TypeError: "), tls.stderr
 
 
 @pytest.mark.parametrize("worker_has", ["another version", "a study that fails to import"])

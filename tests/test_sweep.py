@@ -189,6 +189,76 @@ def test_a_session_whose_worker_dies_every_time_is_reported_as_failed(tmp_path):
     assert not list((folder / "sessions").glob("*.parquet"))
 
 
+def test_a_worker_death_counts_against_the_sessions_running_not_those_queued(tmp_path):
+    """Six sessions in flight on two workers, a worker killed three times: the death counted
+    against all six, and the four that never ran were reported failed beside the two that
+    did. Now the two running fail, the four queued run and land."""
+    protocol = small_protocol(experiments=6, problems=20000, conditions=(Condition(name="a"),))
+    folder = tmp_path / "run"
+    killed: list = []
+    earlier = set(multiprocessing.active_children())
+    deadline = time.monotonic() + 120
+
+    def kill_three_workers() -> None:
+        seen = set(earlier)
+        while len(killed) < 3 and time.monotonic() < deadline:
+            for child in multiprocessing.active_children():
+                if child not in seen and child.pid:
+                    time.sleep(0.1)  # (a worker of the new pool, at work by then)
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(child.pid, signal.SIGKILL)
+                        killed.append(child)
+                    # one worker a pool: the next kill waits for the pool that replaces it
+                    seen |= set(multiprocessing.active_children())
+                    break
+            time.sleep(0.005)
+
+    killer = threading.Thread(target=kill_three_workers, daemon=True)
+    killer.start()
+    with pytest.raises(SweepFailed):
+        run_protocol(protocol, run_dir=folder, workers=2, progress=False)
+    killer.join(timeout=5)
+    record = json.loads((folder / "run.json").read_text())
+    assert record["pool_restarts"] == 3
+    assert [f["session"] for f in record["failures"]] == ["a__000", "a__001"]
+    assert sorted(p.name for p in (folder / "sessions").glob("*.parquet")
+                  if p.name.count(".") == 1) == [f"a__00{e}.parquet" for e in range(2, 6)]
+
+
+def test_a_pool_that_breaks_while_sessions_are_handed_out_is_restarted(tmp_path):
+    """Workers killed as they start (a pool that breaks between two submissions): the
+    submission raised BrokenProcessPool out of the sweep, with its traceback. Every session
+    is accounted for: landed, or failed after three deaths."""
+    protocol = small_protocol(experiments=6, problems=3000, conditions=(Condition(name="a"),))
+    folder = tmp_path / "run"
+    killed: list = []
+    earlier = set(multiprocessing.active_children())
+    deadline = time.monotonic() + 60
+
+    def kill_workers_as_they_start() -> None:
+        while len(killed) < 3 and time.monotonic() < deadline:
+            for child in multiprocessing.active_children():
+                if child not in earlier and child not in killed and child.pid:
+                    with contextlib.suppress(ProcessLookupError):  # (gone with its pool)
+                        os.kill(child.pid, signal.SIGKILL)
+                        killed.append(child)
+                    break
+            time.sleep(0.002)
+
+    killer = threading.Thread(target=kill_workers_as_they_start, daemon=True)
+    killer.start()
+    failed: list[str] = []
+    try:
+        run_protocol(protocol, run_dir=folder, workers=2, progress=False)
+    except SweepFailed:
+        failed = [f["session"] for f in json.loads((folder / "run.json").read_text())
+                  ["failures"]]
+    killer.join(timeout=5)
+    assert len(killed) == 3
+    landed = [p.stem for p in (folder / "sessions").glob("*.parquet") if p.name.count(".") == 1]
+    assert sorted(landed + failed) == [f"a__00{e}" for e in range(6)]
+
+
 def test_a_folder_of_protocol_files_is_no_run_folder(tmp_path):
     """A protocol.toml of one's own (not a resolved one) was taken for another sweep's, its
     differences listed setting by setting."""
