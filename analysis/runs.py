@@ -286,11 +286,7 @@ def per_experiment(problems: pd.DataFrame, condition: str, column: str, first: i
     of a window it does not fill (:func:`study.results.windowed`), and of "all"."""
     rows = problems[(problems["condition"] == condition) & (problems["phase"] == "exploit")]
     rows = rows.sort_values(["experiment", "problem"])
-    if first is not None or last is not None:
-        rows = windowed(rows, first, last, planned)
-    elif planned is not None:  # (all of them: of the whole experiments)
-        counts = rows.groupby("experiment").size()
-        rows = rows[rows["experiment"].isin(counts.index[counts >= planned])]
+    rows = windowed(rows, first, last, planned)
     if untaught:
         rows = rows[rows["taught"] == 0]
     return rows.groupby("experiment")[column].mean()

@@ -126,14 +126,17 @@ def mean_ci95(values) -> tuple[float, float]:
 
 def windowed(exploit: pd.DataFrame, first: int | None, last: int | None,
              planned: int | None) -> pd.DataFrame:
-    """The first or last N rows of each experiment's exploit problems (in table order), of the
-    experiments that have them: with the exploit problems ``planned`` per experiment, one
-    cut short is left out of "last N" (its last problems are not the run's), and out of "first
-    N" when it has fewer than N of the run's (a run shorter than N: all it planned)."""
+    """The first or last N rows of each experiment's exploit problems (in table order; neither:
+    all of them), of the experiments that have them: with the exploit problems ``planned`` per
+    experiment, one cut short is left out of "last N" and of "all" (its last problems are not
+    the run's), and out of "first N" when it has fewer than N of the run's (a run shorter than
+    N: all it planned)."""
     if planned is not None:
         counts = exploit.groupby("experiment").size()
-        need = planned if last is not None else min(first, planned)
+        need = min(first, planned) if first is not None else planned
         exploit = exploit[exploit["experiment"].isin(counts.index[counts >= need])]
+    if first is None and last is None:
+        return exploit
     groups = exploit.groupby("experiment", sort=True)
     return groups.head(first) if first is not None else groups.tail(last)
 

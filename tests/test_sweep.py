@@ -189,6 +189,26 @@ def test_a_session_whose_worker_dies_every_time_is_reported_as_failed(tmp_path):
     assert not list((folder / "sessions").glob("*.parquet"))
 
 
+def kill_pool_workers(killed: list, after_s: float | None, count: int = 3) -> None:
+    """Kill ``count`` of the sweep's pool workers (children started after this call), one at a
+    time, into ``killed``: each ``after_s`` after it appears, one a pool (the next waits for the
+    pool that replaces it); with ``after_s`` None, each as it starts, whatever its pool."""
+    seen = set(multiprocessing.active_children())
+    deadline = time.monotonic() + 120
+    while len(killed) < count and time.monotonic() < deadline:
+        for child in multiprocessing.active_children():
+            if child not in seen and child.pid:
+                if after_s is not None:
+                    time.sleep(after_s)  # (a worker of the new pool, at work by then)
+                with contextlib.suppress(ProcessLookupError):  # (gone with its pool)
+                    os.kill(child.pid, signal.SIGKILL)
+                    killed.append(child)
+                seen |= set(multiprocessing.active_children()) if after_s is not None \
+                    else {child}
+                break
+        time.sleep(0.002)
+
+
 def test_a_worker_death_counts_against_the_sessions_running_not_those_queued(tmp_path):
     """Six sessions in flight on two workers, a worker killed three times: the death counted
     against all six, and the four that never ran were reported failed beside the two that
@@ -196,24 +216,7 @@ def test_a_worker_death_counts_against_the_sessions_running_not_those_queued(tmp
     protocol = small_protocol(experiments=6, problems=20000, conditions=(Condition(name="a"),))
     folder = tmp_path / "run"
     killed: list = []
-    earlier = set(multiprocessing.active_children())
-    deadline = time.monotonic() + 120
-
-    def kill_three_workers() -> None:
-        seen = set(earlier)
-        while len(killed) < 3 and time.monotonic() < deadline:
-            for child in multiprocessing.active_children():
-                if child not in seen and child.pid:
-                    time.sleep(0.1)  # (a worker of the new pool, at work by then)
-                    with contextlib.suppress(ProcessLookupError):
-                        os.kill(child.pid, signal.SIGKILL)
-                        killed.append(child)
-                    # one worker a pool: the next kill waits for the pool that replaces it
-                    seen |= set(multiprocessing.active_children())
-                    break
-            time.sleep(0.005)
-
-    killer = threading.Thread(target=kill_three_workers, daemon=True)
+    killer = threading.Thread(target=kill_pool_workers, args=(killed, 0.1), daemon=True)
     killer.start()
     with pytest.raises(SweepFailed):
         run_protocol(protocol, run_dir=folder, workers=2, progress=False)
@@ -232,20 +235,7 @@ def test_a_pool_that_breaks_while_sessions_are_handed_out_is_restarted(tmp_path)
     protocol = small_protocol(experiments=6, problems=3000, conditions=(Condition(name="a"),))
     folder = tmp_path / "run"
     killed: list = []
-    earlier = set(multiprocessing.active_children())
-    deadline = time.monotonic() + 60
-
-    def kill_workers_as_they_start() -> None:
-        while len(killed) < 3 and time.monotonic() < deadline:
-            for child in multiprocessing.active_children():
-                if child not in earlier and child not in killed and child.pid:
-                    with contextlib.suppress(ProcessLookupError):  # (gone with its pool)
-                        os.kill(child.pid, signal.SIGKILL)
-                        killed.append(child)
-                    break
-            time.sleep(0.002)
-
-    killer = threading.Thread(target=kill_workers_as_they_start, daemon=True)
+    killer = threading.Thread(target=kill_pool_workers, args=(killed, None), daemon=True)
     killer.start()
     failed: list[str] = []
     try:
