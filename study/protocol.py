@@ -41,12 +41,13 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from study.errors import ConfigError, MapError, ProtocolError, did_you_mean
+from study.errors import (ConfigError, MapError, ProtocolError, RunFolderError,
+                          did_you_mean)
 from study.ics.config import SYNONYMS, ICSConfig, XCSConfig
 from study.live.input import LiveConfig
 from study.load_model import ClockConfig, LoadConfig
 from study.recording.config import RecordingConfig
-from study.teaching import TeacherConfig, TeacherKind, TeachingConfig
+from study.teaching import TeacherConfig, TeacherKind, TeachingConfig, Timing
 from study.world import builtin_maps, load_map
 
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")  # (whole names: fullmatch, not match)
@@ -424,7 +425,8 @@ def _teacher_preset(reader: _Reader, name: str, table: dict,
     and key."""
     path = f"teachers.{name}"
     if "file" not in table:
-        return reader.build(TeacherConfig, {"label": name, **table}, path)
+        return _with_session_found(reader, reader.build(TeacherConfig, {"label": name, **table},
+                                                        path), path)
     extra = sorted(set(table) - {"file"})
     if extra:
         reader.fail(f"{path}.{extra[0]}", "expected only 'file' beside a teacher file")
@@ -449,6 +451,7 @@ def _teacher_preset(reader: _Reader, name: str, table: dict,
     (inner, teacher), = data["teachers"].items()
     # the file's own reader: its messages name the file, its line and its key
     own = _Reader(str(spec), text, base_dir=spec.parent)
+    own.recorded = reader.recorded
     if "file" in teacher:  # a teacher file naming another (a protocol's teacher, say)
         if spec.resolve() in read:
             chain = " -> ".join(str(f) for f in (*read, spec.resolve()))
@@ -456,10 +459,9 @@ def _teacher_preset(reader: _Reader, name: str, table: dict,
                         f"{chain}")
         chained = _teacher_preset(own, inner, teacher, (*read, spec.resolve()))
         return dataclasses.replace(chained, label=name)
-    config = own.build(TeacherConfig, {"label": name, **teacher}, f"teachers.{inner}")
-    if config.kind is TeacherKind.REPLAY and config.session:  # (found from its own file)
-        config = dataclasses.replace(config, session=_resolve_session(own, config.session))
-    return config
+    # (a replay teacher's session is found from its own file)
+    return _with_session_found(own, own.build(TeacherConfig, {"label": name, **teacher},
+                                              f"teachers.{inner}"), f"teachers.{inner}")
 
 
 def _table_type(key: str) -> type:
@@ -491,10 +493,12 @@ def _condition(reader: _Reader, raw: dict, path: str, defaults: dict[str, Any]) 
     # what only other kinds of teacher read (set protocol-wide, for the conditions of those
     # kinds) is left at its default: unread either way, and kept, the resolved protocol would
     # set it beside this kind, which is refused
-    teacher = teaching.teacher.own_settings()
-    if teacher.kind is TeacherKind.REPLAY:
-        teacher = dataclasses.replace(teacher,
-                                      session=_resolve_session(reader, teacher.session))
+    # (a named teacher's session was found with its [teachers.NAME]: absolute, found again)
+    written = raw.get("teaching", {})
+    where = (f"{path}.teaching.teacher" if isinstance(written, dict) and "teacher" in written
+             else "teaching.teacher")
+    teacher = _with_session_found(reader, teaching.teacher.own_settings(), where,
+                                  check=teaching.timing is not Timing.NONE)
     tables["teaching"] = dataclasses.replace(teaching, teacher=teacher)
     return Condition(name=name, **tables)
 
@@ -534,12 +538,30 @@ def _build_over(reader: _Reader, cls: type, table: Any, path: str, base: Any) ->
     return built
 
 
-def _resolve_session(reader: _Reader, spec: str) -> str:
-    """A replay teacher's recorded session, found as a map is: a relative path from the
+def _with_session_found(reader: _Reader, teacher: TeacherConfig, key_path: str,
+                        check: bool = True) -> TeacherConfig:
+    """A replay teacher with its recorded session found as a map is: a relative path from the
     protocol's folder, else from the current directory; stored absolute once found, so that a
-    run folder's protocol.toml does not depend on where it was run. (Whether it holds taught
-    steps is checked before a run, not here: a finished run's protocol loads without it.)"""
-    return _located(reader, spec, Path.exists)
+    run folder's protocol.toml does not depend on where it was run.
+
+    A session that is not there is refused at the line that names it (``key_path``'s
+    ``session``, else the nearest line above it: a condition's reference to a named teacher).
+    Not checked: a run folder's own protocol (``reader.recorded``), since a finished run's
+    protocol loads for its analysis after the session has moved, nor without ``check`` (a
+    condition without teaching, which reads no session). What the session holds
+    (taught steps, its map) is checked before a run (``study.sweep``)."""
+    if teacher.kind is not TeacherKind.REPLAY or not teacher.session:
+        return teacher
+    session = _located(reader, teacher.session, Path.exists)
+    if check and not reader.recorded:
+        from study.recording.files import locate  # (pyarrow: only for a replay teacher)
+
+        try:
+            locate(Path(session))
+        except RunFolderError as exc:
+            label = f"teacher '{teacher.label}': " if teacher.label else ""
+            reader.fail(f"{key_path}.session", f"{label}{exc}")
+    return dataclasses.replace(teacher, session=session)
 
 
 def _located(reader: _Reader, spec: str, found: typing.Callable[[Path], bool]) -> str:

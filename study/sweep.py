@@ -720,8 +720,10 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
 
 def _check_batch(protocol: Protocol) -> dict[str, tuple]:
     """Refuse, before anything runs, conditions that need a person (``study live``) or replay
-    a recorded session that is not there (checked here, not when a protocol loads: a finished
-    run's protocol must still load for its analysis after the session has moved); return what
+    a recorded session that cannot be replayed: not there (as loading a protocol file found
+    already, at its line; a protocol made in code is checked here alone), nothing taught in
+    it, or recorded on another map. Checked here rather than when a protocol loads: a finished
+    run's protocol must still load for its analysis after the session has moved. Returns what
     each replayed session holds, by its path."""
     from study.teachers.replay import ReplayTeacher
     from study.teaching import TeacherKind, Timing

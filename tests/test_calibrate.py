@@ -520,16 +520,19 @@ def test_a_replayed_session_is_found_from_the_protocol_and_checked_before_a_run(
     out = ["--out", str(tmp_path / "runs"), "--quiet", "--no-analyze"]
     assert main(["run", str(protocol), *out]) == 0
     run = next((tmp_path / "runs").iterdir())
-    # a missing session, or one with nothing taught, is refused before anything runs
-    for name, found in (("nobody__000.events.arrows", "found nothing there"),
-                        ("alone__000.events.arrows", "expected a session with taught steps to "
-                                                     "replay (recorded in full), found none")):
+    # a missing session is refused as the protocol loads, at its line; one with nothing
+    # taught before anything runs
+    for name, start, found in (
+            ("nobody__000.events.arrows", f"{protocol}, line 10: conditions[0].teaching.teacher."
+                                          f"session: ", "found nothing there"),
+            ("alone__000.events.arrows", f"{protocol}: conditions[0] ('again'): teaching.teacher."
+                                         f"session: ", "expected a session with taught steps to "
+                                                       "replay (recorded in full), found none")):
         protocol.write_text(text.format(name))
         capsys.readouterr()
         assert main(["run", str(protocol), *out]) == 2
         err = capsys.readouterr().err
-        assert err.startswith(f"study: error: {protocol}: conditions[0] ('again'): "
-                              f"teaching.teacher.session: ") and found in err, err
+        assert err.startswith(f"study: error: {start}") and found in err, err
     # a session recorded on another map would teach nothing there (every state a stranger)
     (tmp_path / "study" / "corridor.txt").write_text("# wrap: no\nOOOOOO\nO...FO\nOOOOOO\n")
     protocol.write_text(text.format("person__000.events.arrows")
@@ -550,8 +553,8 @@ def test_a_replayed_session_is_found_from_the_protocol_and_checked_before_a_run(
     capsys.readouterr()
     assert main(["run", str(protocol), *out]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"study: error: {protocol}: conditions[0] ('again'): "
-                          f"teaching.teacher.session (teacher 'mine'): ") and \
+    assert err.startswith(f"study: error: {tmp_path / 'study' / 'teacher.toml'}, line 3: "
+                          f"teachers.recorded.session: teacher 'mine': ") and \
         "found nothing there" in err, err
     # the finished run still analyses after the replayed session has gone
     (tmp_path / "study" / "person__000.events.arrows").unlink()

@@ -303,6 +303,57 @@ def test_a_teacher_file_may_name_another(tmp_path):
     assert teacher.session == str((tmp_path / "fits" / "sess.events.arrows").resolve())
 
 
+REPLAYED = """\
+experiments = 1
+teaching.budget = 2
+[teachers.old]
+kind = "replay"
+session = "{preset}"
+[teaching.teacher]
+kind = "replay"
+session = "{wide}"
+[[conditions]]
+name = "alone"
+[[conditions]]
+name = "by-name"
+teaching = {{ timing = "anytime", teacher = "old" }}
+[[conditions]]
+name = "inline"
+[conditions.teaching]
+timing = "anytime"
+teacher = {{ kind = "replay", session = "{inline}" }}
+[[conditions]]
+name = "wide"
+teaching = {{ timing = "anytime" }}
+"""
+
+
+@pytest.mark.parametrize(("missing", "fragment"), [
+    ("preset", "line 5: teachers.old.session: teacher 'old': {}: expected a session"),
+    ("inline", "line 18: conditions[2].teaching.teacher.session: {}: expected a session"),
+    ("wide", "line 8: teaching.teacher.session: {}: expected a session"),
+])
+def test_a_replayed_session_that_is_not_there_is_refused_at_its_line(tmp_path, missing,
+                                                                     fragment):
+    (tmp_path / "there.events.arrows").write_bytes(b"")
+    sessions = dict.fromkeys(("preset", "inline", "wide"), "there.events.arrows")
+    sessions[missing] = "gone/person__000"
+    path = tmp_path / "p.toml"
+    path.write_text(REPLAYED.format(**sessions))
+    with pytest.raises(ProtocolError) as refused:
+        load_protocol(path)
+    assert str(refused.value).startswith(f"{path}, ") and fragment.format(
+        "gone/person__000") in str(refused.value) and "found nothing there" in str(refused.value)
+    # a condition without teaching reads no session, and a run folder's protocol loads as
+    # it was recorded, its sessions moved or not
+    if missing == "wide":
+        path.write_text(REPLAYED.format(**sessions).rpartition("[[conditions]]")[0])
+        assert [c.name for c in load_protocol(path).conditions] == ["alone", "by-name",
+                                                                    "inline"]
+    else:
+        assert load_protocol(path, recorded=True).conditions[2].name == "inline"
+
+
 @pytest.mark.parametrize(("file", "content", "fragment"), [
     ("5", None, "p.toml, line 2: teachers.x.file: expected a file name (a string), found an "
                 "integer 5"),
