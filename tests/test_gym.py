@@ -55,3 +55,25 @@ def test_food_gives_1000_and_terminates():
 def test_registering_twice_is_harmless():
     register_envs()
     assert "study/Woods2-v0" in gym.registry
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"max_steps": 0}, "max_steps must be an integer of at least 1, got 0"),
+    ({"max_steps": 2.5}, "max_steps must be an integer of at least 1, got 2.5"),
+    ({"render_mode": "human"}, "render_mode must be None or one of ['ansi'], got 'human'"),
+])
+# (gymnasium itself only warns of a render mode outside the metadata, and makes the env)
+@pytest.mark.filterwarnings("ignore:.*not in the possible render_modes:UserWarning")
+def test_bad_arguments_are_refused_when_the_env_is_made(kwargs, message):
+    with pytest.raises(ValueError) as refused:
+        gym.make("study/Woods2-v0", **kwargs)
+    assert str(refused.value) == message
+
+
+def test_ansi_renders_the_animat_on_the_map():
+    env = WoodsEnv(render_mode="ansi")
+    _, info = env.reset(seed=3)
+    row, col = env.grid.position(info["cell"])
+    text = env.render()
+    assert text.splitlines()[row][col] == "*" and text.count("*") == 1
+    assert env.step(0)[4]["cell"] == env.unwrapped._world.cell

@@ -20,8 +20,11 @@ Rewards
     1000 on reaching food, 0 otherwise.
 Episode end
     Terminated on food; truncated after ``max_steps`` (default 50).
+Info
+    ``{"cell": ...}`` from ``reset`` and ``step``: the animat's cell (row-major index).
 Arguments
-    ``map`` (name or path, default ``woods2``), ``max_steps``.
+    ``map`` (name or path, default ``woods2``), ``max_steps`` (at least 1), ``render_mode``
+    (``None`` or ``"ansi"``).
 Version history
     v0: first version.
 """
@@ -52,8 +55,15 @@ class WoodsEnv(gymnasium.Env):
 
     def __init__(self, map: str = "woods2", max_steps: int = 50,
                  render_mode: str | None = None) -> None:
+        # (refused here, not at the first reset: gym.make's caller made the mistake)
+        if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) \
+                or max_steps < 1:
+            raise ValueError(f"max_steps must be an integer of at least 1, got {max_steps!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of "
+                             f"{self.metadata['render_modes']}, got {render_mode!r}")
         self.grid = load_map(map)
-        self.max_steps = max_steps
+        self.max_steps = int(max_steps)
         self.render_mode = render_mode
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.observation_space = spaces.MultiBinary(SENSOR_BITS)
