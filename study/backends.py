@@ -108,6 +108,13 @@ class Backend:
     """Replaces a broken executor (the process pool after a worker died); None: no need."""
     restarts: int = 0
     """How often :attr:`restart` replaced the executor."""
+    lost: Callable[[], str | None] = lambda: None
+    """Why the backend can run nothing more (a Dask client that lost its scheduler), if so."""
+
+
+class BackendLost(StudyError):
+    """The backend went away mid-sweep (the Dask scheduler stopped or could not be reached):
+    the sweep stops, its finished sessions kept, to be finished with a resume."""
 
 
 @contextmanager
@@ -226,10 +233,19 @@ def _dask(spec: BackendSpec) -> Iterator[Backend]:
         # the close).
         with interrupt_on(signal.SIGINT, before=_quiet_dask), client:
             _check_workers(client, spec.cluster_option)
-            slots = _DaskSlots(client)
+
+            def lost() -> str | None:
+                # (a client whose scheduler went away tries to reconnect - "connecting" - and
+                # cancels every future it held at once; closed after its timeout)
+                if client.status == "running":
+                    return None
+                return (f"{spec.cluster_option}: lost the Dask scheduler (the client is "
+                        f"{client.status}): it stopped, or the network to it failed")
+
+            slots = _DaskSlots(client, lost)
             try:
                 yield Backend(name, client.get_executor(pure=False), slots=slots,
-                              ships_files=spec.cluster != LOCAL)
+                              ships_files=spec.cluster != LOCAL, lost=lost)
             except BaseException:
                 _quiet_dask()
                 raise
@@ -296,8 +312,10 @@ def interrupt_on(signum: int, before: Callable[[], None] | None = None) -> Itera
 class _DaskSlots:
     """The cluster's thread count, asked of the scheduler at most every few seconds."""
 
-    def __init__(self, client, refresh_s: float = 5.0) -> None:
+    def __init__(self, client, lost: Callable[[], str | None],
+                 refresh_s: float = 5.0) -> None:
         self._client = client
+        self._lost = lost
         self._refresh_s = refresh_s
         self._asked = -float("inf")
         self._slots = 1
@@ -306,7 +324,13 @@ class _DaskSlots:
         now = time.monotonic()
         if now - self._asked >= self._refresh_s:
             self._asked = now
-            self._slots = max(1, sum(self._client.nthreads().values()))
+            try:
+                threads = self._client.nthreads()
+            except Exception:
+                if (why := self._lost()) is not None:
+                    raise BackendLost(why) from None
+                raise
+            self._slots = max(1, sum(threads.values()))
         return self._slots
 
 
@@ -376,6 +400,10 @@ def _check_workers(client, asked: str) -> None:
                              f"'Running on a cluster' in the README)") from None
         raise StudyError(f"{asked}: the Dask workers could not say what they run "
                          f"({type(exc).__name__}: {text})") from None
+    if not identities:  # (the sessions would wait for one, without a word)
+        print(f"{asked}: the scheduler has no workers yet; the sessions wait until one "
+              f"joins (start workers with: dask worker {client.scheduler.address})",
+              file=sys.stderr)
     mine = _study_version()
     for worker, identity in identities.items():
         if identity["ics-study"] != mine:

@@ -50,7 +50,7 @@ import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from study.atomic import replace_atomically, write_bytes_atomic
-from study.backends import Backend, BackendSpec, open_backend
+from study.backends import Backend, BackendLost, BackendSpec, open_backend
 from study.display import missing_display
 from study.errors import (
     MapError,
@@ -440,6 +440,8 @@ def stream_sessions(protocol: Protocol, todo: list[Job], folder: Path, backend: 
                 # is restarted as broken - the deaths counted bound the retries. Any other
                 # backend's error is its own.
                 if backend.restart is None:
+                    if (why := backend.lost()) is not None:
+                        raise BackendLost(why) from None
                     raise
                 queue.appendleft(job)
                 return job
@@ -461,6 +463,10 @@ def stream_sessions(protocol: Protocol, todo: list[Job], folder: Path, backend: 
                         lost.append(job)
                         continue
                     except Exception as exc:  # noqa: BLE001 - reported with its session
+                        # (a Dask client that lost its scheduler cancels every session it
+                        # held: the sweep's loss, not theirs)
+                        if (why := backend.lost()) is not None:
+                            raise BackendLost(why) from None
                         outcome = _Outcome(job, error=exc)
                     yield outcome
             if (lost or refused is not None) and backend.restart is not None:
@@ -679,6 +685,12 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
             record.update(status="interrupted", updated=_now(), pool_restarts=backend.restarts)
             _write_record(folder, record)
             raise SweepInterrupted(folder, record["sessions_done"], len(everything)) from None
+        except BackendLost as exc:
+            record.update(status="interrupted", updated=_now())
+            _write_record(folder, record)
+            raise StudyError(f"{exc}; the {record['sessions_done']} finished session(s) are "
+                             f"kept in {folder}; to finish, once it runs again: "
+                             f"{finish_hint(folder)}") from None
         except OSError as exc:  # the run folder's disk full or gone, say: the rest is kept
             record.update(status="interrupted", updated=_now())
             with contextlib.suppress(OSError):

@@ -38,32 +38,49 @@ TABLES = ("problems", "events", "load")
 def started_cluster(folder: Path, workers: int = 2, env: dict | None = None):
     """A scheduler and ``workers`` single-thread workers (run with ``env``), started by hand
     as the README says; yields the scheduler's address, and stops them after."""
-    scheduler_file = folder / "scheduler.json"
-    logs = [open(folder / name, "wb") for name in ("scheduler.log", "workers.log")]
-    scheduler = subprocess.Popen(
-        # no dashboard; its HTTP server (health checks) on a free port, not on 8787
-        [DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-         "--dashboard-address", "127.0.0.1:0", "--scheduler-file", scheduler_file],
-        stdout=logs[0], stderr=subprocess.STDOUT)
-    worker_processes = subprocess.Popen(
-        [DASK, "worker", "--scheduler-file", scheduler_file, "--nworkers", str(workers),
-         "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"], stdout=logs[1],
-        stderr=subprocess.STDOUT, env=env)
-    try:
-        address = _address_from(scheduler_file, scheduler, deadline=time.monotonic() + 60)
+    with scheduler_alone(folder) as (address, scheduler_file, _), \
+            started_workers(scheduler_file, workers, env):
         with Client(address, timeout=30) as client:
             client.wait_for_workers(workers, timeout=60)
         yield address
-    finally:
-        for process in (worker_processes, scheduler):
+
+
+@contextlib.contextmanager
+def scheduler_alone(folder: Path):
+    """A scheduler with no workers, stopped after; yields its address, scheduler file and
+    process."""
+    scheduler_file = folder / "scheduler.json"
+    # no dashboard; its HTTP server (health checks) on a free port, not on 8787
+    with _running([DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                   "--dashboard-address", "127.0.0.1:0", "--scheduler-file", scheduler_file],
+                  folder / "scheduler.log") as scheduler:
+        yield (_address_from(scheduler_file, scheduler, deadline=time.monotonic() + 60),
+               scheduler_file, scheduler)
+
+
+@contextlib.contextmanager
+def started_workers(scheduler_file: Path, workers: int, env: dict | None = None):
+    """``workers`` single-thread workers of the scheduler in ``scheduler_file``, stopped
+    after."""
+    with _running([DASK, "worker", "--scheduler-file", scheduler_file, "--nworkers",
+                   str(workers), "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"],
+                  scheduler_file.with_name(f"workers-{time.monotonic_ns()}.log"), env) as run:
+        yield run
+
+
+@contextlib.contextmanager
+def _running(command: list, log: Path, env: dict | None = None):
+    with open(log, "wb") as output:
+        process = subprocess.Popen(command, stdout=output, stderr=subprocess.STDOUT, env=env)
+        try:
+            yield process
+        finally:
             process.terminate()
-        for process in (worker_processes, scheduler):
             try:
                 process.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 process.kill()
-        for log in logs:
-            log.close()
+                process.wait()
 
 
 @pytest.fixture(scope="module")
@@ -174,26 +191,38 @@ def test_a_raising_session_on_dask_is_reported_and_the_others_land(cluster, tmp_
     assert "failed     lost__002 (seed 11): MapError: " in status.report()
 
 
-def test_an_interrupted_sweep_resumes_to_the_uninterrupted_result(cluster, reference, tmp_path):
-    # The client runs as the `study` command, finding the cluster through the environment; it
-    # is stopped with Ctrl-C (SIGINT) once two sessions have landed, then run again.
+def sweep_to_stop(tmp_path: Path) -> tuple[Path, Path, list[str]]:
+    """A sweep of 12 sessions of ~1 s to stop midway: the folder of its whole run in this
+    process, the folder to run it into, and the `study run` command that does."""
     protocol_file = tmp_path / "small.toml"
-    protocol = small_protocol(experiments=6, problems=8000)  # 12 sessions of ~1 s
+    protocol = small_protocol(experiments=6, problems=8000)
     protocol_file.write_text(dump_protocol(protocol))
     expected = run_protocol(protocol, out=tmp_path / "ref", progress=False).folder
     folder = tmp_path / "run"
-    command = [sys.executable, "-m", "study", "run", str(protocol_file), "--run-dir",
-               str(folder), "--no-analyze", "--quiet"]
+    return expected, folder, [sys.executable, "-m", "study", "run", str(protocol_file),
+                              "--run-dir", str(folder), "--no-analyze", "--quiet"]
+
+
+def wait_for_sessions(folder: Path, count: int, sweep: subprocess.Popen) -> None:
+    """Until ``count`` sessions of the sweep have landed in ``folder`` (two minutes at most);
+    the sweep must still be running then."""
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and sweep.poll() is None:
+        if len(list((folder / "sessions").glob("*__0??.parquet"))) >= count:
+            break
+        time.sleep(0.01)
+    assert sweep.poll() is None, "the sweep finished before it could be stopped"
+
+
+def test_an_interrupted_sweep_resumes_to_the_uninterrupted_result(cluster, reference, tmp_path):
+    # The client runs as the `study` command, finding the cluster through the environment; it
+    # is stopped with Ctrl-C (SIGINT) once two sessions have landed, then run again.
+    expected, folder, command = sweep_to_stop(tmp_path)
     env = {**os.environ, "DASK_SCHEDULER_ADDRESS": cluster}
     # (SIGINT as at a terminal, also in a test run started in the background: tests/conftest.py)
     first = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        if len(list((folder / "sessions").glob("*__0??.parquet"))) >= 2:
-            break
-        time.sleep(0.01)
-    assert first.poll() is None, "the sweep finished before it could be interrupted"
+    wait_for_sessions(folder, 2, first)
     first.send_signal(signal.SIGINT)
     stdout, stderr = first.communicate(timeout=60)
     assert first.returncode == 130, (stdout, stderr)
@@ -207,6 +236,38 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_result(cluster, refer
     assert f"({status.done} finished earlier)" in second.stdout
     assert_same_tables(folder, expected)
     assert sweep_status(folder).status == "complete"
+
+
+def test_a_scheduler_lost_mid_sweep_stops_it_in_one_line_and_a_resume_finishes_it(
+        cluster, tmp_path):
+    # A scheduler without workers is said to wait for them; once one has joined and sessions
+    # have landed, the scheduler is stopped: the sweep says so in one line, keeps what landed
+    # (none of the cancelled sessions is called failed), and finishes on another cluster.
+    expected, folder, command = sweep_to_stop(tmp_path)
+    (tmp_path / "lost").mkdir()
+    with scheduler_alone(tmp_path / "lost") as (address, scheduler_file, scheduler):
+        sweep = subprocess.Popen([*command, "--cluster", address], stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True)
+        note = sweep.stderr.readline()
+        assert note == (f"--cluster {address}: the scheduler has no workers yet; the sessions "
+                        f"wait until one joins (start workers with: dask worker {address})\n")
+        with started_workers(scheduler_file, 1):
+            wait_for_sessions(folder, 2, sweep)
+            scheduler.kill()
+            stdout, stderr = sweep.communicate(timeout=120)
+    assert sweep.returncode == 2, (stdout, stderr)
+    done = sweep_status(folder)
+    assert stderr.startswith(f"study: error: --cluster {address}: lost the Dask scheduler (the "
+                             f"client is "), stderr
+    assert (f"it stopped, or the network to it failed; the {done.done} finished session(s) are "
+            f"kept in {folder}; to finish, once it runs again: ") in stderr
+    assert f"--run-dir {folder}" in stderr and "Traceback" not in stderr
+    assert done.status == "interrupted" and 2 <= done.done < 12
+    assert json.loads((folder / "run.json").read_text())["failures"] == []
+    finished = subprocess.run([*command, "--cluster", cluster], capture_output=True, text=True,
+                              timeout=300)
+    assert finished.returncode == 0, finished.stderr
+    assert_same_tables(folder, expected)
 
 
 def test_a_local_dask_cluster_runs_the_same_sweep(reference, tmp_path):
