@@ -61,7 +61,7 @@ from study.errors import ProtocolError, StudyError
 from study.load_model import log_end
 from study.protocol import Condition
 from study.recording.files import live_session_record, locate, speed_off_real_time
-from study.recording.table import TABLE_SUFFIX, read_events
+from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, check_columns, read_events
 from study.sweep import stored_protocol
 from study.teachers.human import DwellModel, HumanFactors, ReactionModel
 from study.teaching import CueKind, Timing
@@ -484,25 +484,61 @@ def _session_context(events_path: Path, events: pd.DataFrame,
 
 
 def _sessions_of(path: Path) -> list[Path]:
-    sessions = path / "sessions"
-    if sessions.is_dir():  # a run folder
-        return sorted(sessions.glob(f"*{TABLE_SUFFIX}"))
-    return [path]
+    """The event tables of every session in a folder (a run folder's are in its sessions/),
+    a journal standing for a session without its whole table; a file, or a folder holding
+    none, as it is (for :func:`locate` to say what it finds there)."""
+    folder = path / "sessions" if (path / "sessions").is_dir() else path
+    if not folder.is_dir():
+        return [path]
+    tables: dict[str, Path] = {}
+    for suffix in (JOURNAL_SUFFIX, TABLE_SUFFIX):  # (a whole table replaces its journal)
+        for table in folder.glob(f"*{suffix}"):
+            if not table.name.startswith("."):  # (hidden: copies, temporaries)
+                tables[table.name.removesuffix(suffix)] = table
+    return [tables[name] for name in sorted(tables)] or [path]
+
+
+#: The event columns the fit reads.
+_COLUMNS = ("kind", "seq", "sim_time", "wall_time", "problem", "state", "request", "cell",
+            "action", "latency_s", "detail")
+
+
+def _check_events(path: Path, events: pd.DataFrame) -> None:
+    """Refuse an event table the fit cannot read: a column missing, or a request's number
+    or an answer's latency left blank (a table study did not write)."""
+    check_columns(path, events.columns, _COLUMNS, "what calibrate fits from")
+    for column, kinds in (("request", ("request", "answer", "miss")), ("latency_s", ("answer",))):
+        blank = events.loc[events["kind"].isin(kinds) & events[column].isna(), "seq"]
+        if len(blank):
+            more = f" and {len(blank) - 1} more" if len(blank) > 1 else ""
+            raise StudyError(f"{path}: expected a {column} on every {', '.join(kinds)} event, "
+                             f"found none on the one of seq {int(blank.iloc[0])}{more}")
 
 
 def calibrate(paths: list[Path]) -> Calibration:
     """Fit a simulated teacher to the recorded sessions at ``paths`` (a session's folder or
-    event table; a run folder stands for all its recorded sessions)."""
+    event table; a folder of sessions, such as a run folder, stands for all of them; a
+    session given twice counts once)."""
     paths = [session for path in map(Path, paths) for session in _sessions_of(path)]
     if not paths:
         raise StudyError("calibrate: expected at least one recorded session, found none")
     samples, notes, protocols = [], [], {}
-    teachers: dict[str, list[str]] = {}  # teacher -> the conditions of its sessions
+    #: the teachers of the sessions, each with the conditions of its sessions: a person by
+    #: their participant code, a simulated one by its name and settings (two unnamed ones
+    #: with different settings are both called after their kind)
+    teachers: dict[object, tuple[str, list[str]]] = {}
+    read: dict[Path, Path] = {}  # event table -> the path given for it
     for path in paths:
         files = locate(path)
         if files.events is None:
             raise StudyError(f"{path}: expected a recorded event table, found none")
+        if files.events.resolve() in read:
+            notes.append(f"{path} is the session of {read[files.events.resolve()]} again: "
+                         f"counted once")
+            continue
+        read[files.events.resolve()] = path
         events = read_events(files.events).table.to_pandas()
+        _check_events(files.events, events)
         speed = speed_off_real_time(files.events, events)
         if speed is not None:
             raise StudyError(f"{path}: recorded at clock speed {speed:g} (study live --speed); "
@@ -512,21 +548,24 @@ def calibrate(paths: list[Path]) -> Calibration:
         if condition is None:
             notes.append(f"{why}: timing read from the events, patience from the misses, "
                          f"audible cues not recognised, move errors not counted")
-        elif condition.teaching.timing is not Timing.NONE:
-            # (every live participant is the protocol's one joystick teacher: the person is
-            # who the session's record names)
-            participant = (live_session_record(files.events.parent) or {}).get("participant")
-            teacher = (f"participant {participant}" if isinstance(participant, str)
-                       else condition.teaching.teacher.name)
-            teachers.setdefault(teacher, []).append(condition.name)
+        # (every live participant is the protocol's one joystick teacher: the person is who
+        # the session's record names, also where no protocol is beside it)
+        participant = (live_session_record(files.events.parent) or {}).get("participant")
+        where = condition.name if condition is not None else files.name
+        if isinstance(participant, str):
+            teachers.setdefault(("participant", participant),
+                                (f"participant {participant}", []))[1].append(where)
+        elif condition is not None and condition.teaching.timing is not Timing.NONE:
+            teacher = condition.teaching.teacher
+            teachers.setdefault(teacher, (teacher.name, []))[1].append(where)
         samples.append(session_samples(events, condition))
     pooled = []
     if len(teachers) > 1:  # (a run folder stands for all its sessions: all its teachers)
         pooled.append("the sessions were taught by " + ", ".join(
             f"{name} ({', '.join(dict.fromkeys(conditions))})"
-            for name, conditions in teachers.items()) + ": they are fitted as one person; "
+            for name, conditions in teachers.values()) + ": they are fitted as one person; "
             "give the sessions of one teacher to fit that one")
-    return _fit(samples, len(paths), list(dict.fromkeys(notes)), pooled)
+    return _fit(samples, len(read), list(dict.fromkeys(notes)), pooled)
 
 
 def _fit(samples: list[SessionSamples], sessions: int, notes: list[str],

@@ -19,6 +19,9 @@ import time
 import tomllib
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
 import pytest
 import simpy
 
@@ -211,6 +214,72 @@ def test_sessions_of_several_participants_are_fitted_as_one_with_a_warning(gener
                       "P12 (gen-passive): they are fitted as one person; give the sessions of "
                       "one teacher to fit that one"]
     assert not any("taught by" in w for w in calibrate(folders[:1]).warnings)
+
+
+def test_participants_are_told_apart_without_a_protocol_and_people_by_their_settings(
+        generated, tmp_path):
+    # The participant comes from the session's record also where no protocol is beside it;
+    # two simulated people called after their kind ("human") differ by their settings.
+    folders = []
+    for participant, events in zip(("P21", "P22"), _sessions(generated)[:2]):
+        folder = tmp_path / f"{participant}__gen"
+        folder.mkdir()
+        shutil.copy(events, folder / "session.events.parquet")
+        (folder / "session.json").write_text(json.dumps({"participant": participant}))
+        folders.append(folder)
+    assert [w for w in calibrate(folders).warnings if "taught by" in w] == [
+        "the sessions were taught by participant P21 (session), participant P22 (session): "
+        "they are fitted as one person; give the sessions of one teacher to fit that one"]
+    fast = dataclasses.replace(TRUE, rt_median_s=0.5)
+    runs = [_generate(tmp_path / name, human, seed=5, experiments=1, available_s=300.0,
+                      problems=100, patience_s=3.0) for name, human in (("a", TRUE), ("b", fast))]
+    assert [w for w in calibrate(runs).warnings if "taught by" in w] == [
+        "the sessions were taught by human (gen-passive), human (gen-passive): they are fitted "
+        "as one person; give the sessions of one teacher to fit that one"]
+    # the same person's sessions in two runs are one teacher
+    again = _generate(tmp_path / "c", TRUE, seed=6, experiments=1, available_s=300.0,
+                      problems=100, patience_s=3.0)
+    assert not any("taught by" in w for w in calibrate([runs[0], again]).warnings)
+
+
+def test_every_session_in_a_folder_counts_and_a_session_given_twice_counts_once(generated,
+                                                                                tmp_path):
+    whole = calibrate([generated])
+    sessions = _sessions(generated)
+    assert whole.sessions == len(sessions) == 4
+    # the run's sessions/ folder, and a folder of tables copied together, are all of them
+    (tmp_path / "many").mkdir()
+    for table in sessions:
+        shutil.copy(table, tmp_path / "many" / table.name)
+    assert calibrate([generated / "sessions"]).factors == whole.factors
+    copied = calibrate([tmp_path / "many"])  # (no protocol beside them: move errors unknown)
+    assert copied.sessions == 4
+    assert dataclasses.replace(copied.factors, move_error_rate=0.0) == whole.factors
+    other_way = generated / "sessions" / ".." / "sessions" / sessions[0].name
+    twice = calibrate([generated, other_way])
+    assert (twice.sessions, twice.factors) == (4, whole.factors)
+    assert f"{other_way} is the session of {sessions[0]} again: counted once" in twice.notes
+
+
+@pytest.mark.parametrize(("change", "fragment"), [
+    (lambda t: t.drop_columns(["latency_s"]), "expected an event table with the column(s) "
+                                              "latency_s (what calibrate fits from), found one "
+                                              "without them"),
+    (lambda t: t.select(["session", "seq", "sim_time", "kind"]),
+     "expected an event table with the column(s) wall_time, problem, state, request, cell, "
+     "action, latency_s, detail (what calibrate fits from)"),
+    (lambda t: t.set_column(t.schema.get_field_index("request"), "request",
+                            pc.if_else(pc.equal(t["kind"], "answer"),
+                                       pa.scalar(None, pa.int64()), t["request"])),
+     "expected a request on every request, answer, miss event, found none on the one of seq "),
+])
+def test_an_event_table_the_fit_cannot_read_is_one_clear_line(generated, tmp_path, capsys,
+                                                              change, fragment):
+    damaged = tmp_path / "x__000.events.parquet"
+    pq.write_table(change(pq.read_table(_sessions(generated)[0])), damaged)
+    assert main(["calibrate", str(damaged), "--out", str(tmp_path / "t.toml")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"study: error: {damaged}: {fragment}") and "Traceback" not in err, err
 
 
 def test_a_replay_teacher_refuses_a_session_recorded_at_another_clock_speed(live_paused):
@@ -559,3 +628,15 @@ def test_a_replayed_session_is_found_from_the_protocol_and_checked_before_a_run(
     # the finished run still analyses after the replayed session has gone
     (tmp_path / "study" / "person__000.events.arrows").unlink()
     assert main(["analyze", str(run)]) == 0
+
+
+def test_a_replay_teacher_refuses_an_event_table_without_what_it_re_applies(generated,
+                                                                             tmp_path):
+    from study.teachers.replay import ReplayTeacher
+
+    damaged = tmp_path / "x__000.events.parquet"
+    pq.write_table(pq.read_table(_sessions(generated)[0]).drop_columns(["who"]), damaged)
+    with pytest.raises(RunFolderError) as refused:
+        ReplayTeacher.read_session(damaged)
+    assert str(refused.value) == (f"{damaged}: expected an event table with the column(s) who "
+                                  f"(what a replay teacher re-applies), found one without them")

@@ -136,6 +136,15 @@ def _check_schema(path: Path, schema: pa.Schema) -> None:
                              f"without {', '.join(missing)}")
 
 
+def check_columns(path: Path, columns, needed: tuple[str, ...], purpose: str) -> None:
+    """Refuse an event table without a column ``purpose`` reads (``read_events`` asks only
+    for the few every reader needs: a table of another program or version may lack others)."""
+    missing = [name for name in needed if name not in columns]
+    if missing:
+        raise RunFolderError(f"{path}: expected an event table with the column(s) "
+                             f"{', '.join(missing)} ({purpose}), found one without them")
+
+
 def in_order(table: pa.Table) -> pa.Table:
     """The events in the order they happened (by ``seq``)."""
     return table.sort_by("seq")

@@ -59,12 +59,15 @@ class ReplayTeacher:
         a clear error when ``path`` holds no such session (also used to check a protocol
         before a run)."""
         from study.recording.files import locate, speed_off_real_time
-        from study.recording.table import read_events
+        from study.recording.table import check_columns, read_events
 
         files = locate(path)
         if files.events is None:
             raise RunFolderError(f"{path}: expected a recorded event table to replay, found none")
         events = read_events(files.events).table.to_pandas()
+        check_columns(files.events, events.columns, ("wall_time", "who", "cell", "observation",
+                                                     "action", "latency_s"),
+                      "what a replay teacher re-applies")
         speed = speed_off_real_time(files.events, events)
         if speed is not None:  # (as study calibrate refuses it)
             raise RunFolderError(f"{files.events}: recorded at clock speed {speed:g} (study live "
