@@ -737,6 +737,48 @@ def test_ctrl_c_in_the_questionnaire_keeps_a_finished_session_complete(tmp_path)
     assert ["control", "interrupted"] in kinds and kinds[-1] == ["session_end", "complete"]
 
 
+@pytest.mark.parametrize("stop", ["quit", "ctrl-c"])
+def test_a_stop_in_the_pairs_keeps_the_ratings_confirmed_before_them(tmp_path, stop):
+    """The ratings confirmed are the raw TLX, an answer: a quit (or Ctrl-C) in the weighted
+    TLX's pairs keeps them, with the pairs so far, and no weights (they were all lost)."""
+    from study.live.app import LiveInterrupted
+
+    frames = collections.Counter()
+
+    def driver(s):
+        if not isinstance(s, LiveSession):
+            pygame.event.post(key(pygame.K_RETURN))
+        elif s.screen == "questionnaire":
+            frames["questionnaire"] += 1
+            if frames["questionnaire"] == 1:  # mental demand 60, confirmed; two pairs answered
+                for k in (pygame.K_d, pygame.K_d, pygame.K_RETURN, pygame.K_d, pygame.K_RETURN,
+                          pygame.K_RETURN):
+                    pygame.event.post(key(k))
+            elif frames["questionnaire"] == 3:
+                if stop == "quit":
+                    post_quit()
+                else:
+                    os.kill(os.getpid(), signal.SIGINT)
+
+    run = protocol(ANYTIME + "[live]\nweighted_tlx = true\n", problems=3)
+    if stop == "quit":
+        [folder] = run_live(run, "P1", tmp_path, speed=20.0, driver=driver)
+    else:
+        with pytest.raises(LiveInterrupted) as raised:
+            run_live(run, "P1", tmp_path, speed=20.0, driver=driver)
+        [folder] = raised.value.folders
+    record = json.loads((folder / "session.json").read_text())
+    tlx = record["tlx"]
+    assert record["status"] == "complete"
+    assert tlx["ratings"]["mental demand"] == 60 and tlx["raw_tlx"] == pytest.approx(310 / 6)
+    assert (tlx["pairs_answered"], tlx["weights"], tlx["weighted_tlx"]) == (2, None, None)
+    assert tlx["unpicked"] == ["mental demand / temporal demand"]
+    events = events_of(folder)
+    answered = events[events["kind"] == "questionnaire"].set_index("detail")["value"]
+    assert answered["mental demand"] == 60 and answered["pairs_unfinished"] == 2
+    assert answered["raw_tlx"] == pytest.approx(310 / 6) and "weighted_tlx" not in answered
+
+
 def closed_with(monkeypatch, tmp_path, before_journal) -> Path:
     """A 3-problem live session whose closing calls ``before_journal()`` as it finishes its
     journal, and is interrupted by it; returns the session's folder."""

@@ -355,6 +355,7 @@ class LiveSession:
         self._started = ""
         #: the questionnaire being filled in (None before it opens)
         self.tlx: Questionnaire | None = None
+        self._answers: dict | None = None  # its answers, once recorded as events
         self._robot = None  # the robot's process, once the session runs
         self._closing = False  # the session's tables and record are being written
 
@@ -408,10 +409,12 @@ class LiveSession:
             return self._run()
         except KeyboardInterrupt:
             if not self._closing:  # (closing holds interrupts off: see _close)
-                # A person's session cannot be run again as it was: what it recorded is kept.
+                # A person's session cannot be run again as it was: what it recorded is kept,
+                # the ratings of a questionnaire stopped in its pairs too.
                 done = self._robot is not None and not self._robot.is_alive
                 self.recorder.emit("control", detail="interrupted")
-                self._close(None, finished=done, status=None if done else "interrupted")
+                self._close(self._recorded_answers(), finished=done,
+                            status=None if done else "interrupted")
             raise
 
     def _run(self) -> dict:
@@ -645,9 +648,18 @@ class LiveSession:
                 self.driver(self)
             self.window.questionnaire(q, notice=QuitGuard.QUESTION if guard.asked else None)
             commands = self.controls.read(FRAME_S)
-        if not q.done:
+        return self._recorded_answers()
+
+    def _recorded_answers(self) -> dict | None:
+        """The questionnaire's answers as ``questionnaire`` events, once; None before its
+        ratings were confirmed. A person who quits in the pairs has answered the ratings (the
+        raw TLX): they are kept, with the pairs so far, and no weighted TLX."""
+        q = self.tlx
+        if q is None or not q.rated:
             return None
-        answers = q.answers()
+        if self._answers is not None:
+            return self._answers
+        answers = self._answers = q.answers()
         for scale, rating in answers["ratings"].items():
             self.recorder.emit("questionnaire", detail=scale, value=float(rating))
         self.recorder.emit("questionnaire", detail="raw_tlx", value=answers["raw_tlx"])
@@ -660,6 +672,9 @@ class LiveSession:
                 self.recorder.emit("questionnaire", detail=f"weight:{scale}", value=float(weight))
             self.recorder.emit("questionnaire", detail="weighted_tlx",
                                value=answers["weighted_tlx"])
+        elif q.weighted:
+            self.recorder.emit("questionnaire", detail="pairs_unfinished",
+                               value=float(answers["pairs_answered"]))
         return answers
 
     def _close(self, answers: dict | None, *, finished: bool, status: str | None = None) -> dict:

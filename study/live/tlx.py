@@ -54,6 +54,12 @@ class Questionnaire:
         """Whether every answer is in."""
         return self.stage == "done"
 
+    @property
+    def rated(self) -> bool:
+        """Whether the ratings were confirmed: the raw TLX is an answer, even if the pairs
+        that follow are left unfinished."""
+        return self.stage != "ratings"
+
     def apply(self, command: Command) -> None:
         """Move through the questionnaire: N/S select a scale, W/E (or +/-) adjust it, confirm
         goes on; in a pair W/E pick a side and confirm takes it."""
@@ -112,8 +118,12 @@ class Questionnaire:
         return sum(w[s] * self.ratings[s] for s in SCALES) / len(PAIRS)
 
     def answers(self) -> dict:
-        """Everything answered, for the session's record."""
+        """Everything answered, for the session's record: with the pairs left unfinished
+        (the person quit in them), no weights and no weighted TLX, and ``pairs_answered``
+        says how far they went."""
+        whole = self.weighted and len(self.choices) == len(PAIRS)
         return {"ratings": dict(self.ratings), "raw_tlx": self.raw_tlx,
-                "weights": self.weights if self.weighted else None,
+                "weights": self.weights if whole else None,
                 "weighted_tlx": self.weighted_tlx, "unmoved": self.unmoved,
-                "unpicked": list(self.unpicked) if self.weighted else None}
+                "unpicked": list(self.unpicked) if self.weighted else None,
+                "pairs_answered": len(self.choices) if self.weighted else None}

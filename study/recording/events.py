@@ -42,7 +42,9 @@ stall             ``value``: wall seconds taken out of a live session's clock (i
                   held up; the clock goes on from where it was)
 questionnaire     ``detail``: the scale, ``value``: the answer (live sessions, NASA-TLX);
                   also ``raw_tlx``, ``weight:{scale}``, ``weighted_tlx`` and, for each scale
-                  the person never moved, ``unmoved:{scale}`` with ``value`` 1 (a flag)
+                  the person never moved, ``unmoved:{scale}`` with ``value`` 1 (a flag);
+                  ``pairs_unfinished`` (``value``: pairs answered) when the person stopped
+                  in the pairs of the weighted TLX
 session_end       ``detail``: complete (a session whose log has none was cut short)
 ================  ==========================================================================
 
