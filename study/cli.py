@@ -15,6 +15,7 @@ import re
 import select
 import signal
 import sys
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -441,6 +442,16 @@ def _check_live_out(out: Path) -> None:
     if out.is_dir() and ((out / "session.json").is_file() or is_run_folder(out)):
         raise StudyError(f"--out {out}: expected a folder to hold the session folders, found a "
                          f"recorded session's or run's own folder (give the folder it is in)")
+    # made and written to now: a folder that cannot be (no permission, a read-only or virtual
+    # file system) was found only as the first session began
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        descriptor, probe = tempfile.mkstemp(dir=out, prefix=".write-test-")
+        os.close(descriptor)
+        os.unlink(probe)
+    except OSError as exc:
+        raise StudyError(f"--out {out}: expected a folder the session folders can be written "
+                         f"in, found: {os_error_text(exc)}") from None
 
 
 def live_ended_early(protocol: str, participant: str, from_part: int, parts: int,

@@ -285,15 +285,19 @@ def test_an_out_that_cannot_hold_session_folders_is_refused_before_the_window(tm
     session = tmp_path / "P02__p__a__20261224-010101"  # another participant's session
     session.mkdir()
     (session / "session.json").write_text("{}")
-    for out, found in ((afile, "found a file"),
-                       (session, "found a recorded session's or run's own folder")):
+    holds = "expected a folder to hold the session folders,"
+    # (a folder that cannot be made, also by root: /proc takes no new entries)
+    unmade = Path("/proc/ics-study-test/live")
+    for out, found in ((afile, f"{holds} found a file"),
+                       (session, f"{holds} found a recorded session's or run's own folder"),
+                       (unmade, "expected a folder the session folders can be written in, "
+                                "found: ")):
         quit_at_once()  # (a window that opened anyway closes at once: the test fails)
         code = main(["live", str(path), "--participant", "P1", "--out", str(out)])
         pygame.event.clear()
         assert code == 2
         said = capsys.readouterr()
-        assert f"--out {out}: expected a folder to hold the session folders, {found}" in \
-            said.err
+        assert f"--out {out}: {found}" in said.err, said.err
         assert "parts in order" not in said.out  # (before anything starts)
     assert sorted(p.name for p in session.iterdir()) == ["session.json"]
 

@@ -779,6 +779,21 @@ def test_a_stop_in_the_pairs_keeps_the_ratings_confirmed_before_them(tmp_path, s
     assert answered["raw_tlx"] == pytest.approx(310 / 6) and "weighted_tlx" not in answered
 
 
+def test_a_stop_while_a_session_is_set_up_leaves_no_folder_behind(tmp_path, monkeypatch):
+    """Ctrl-C as the session is built (its folder made, its recording opened): the person saw
+    none of it, so no folder without a record is left to be counted as one of theirs."""
+    from study.live import app
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(app, "build_session", stopped)
+    with pytest.raises(app.LiveInterrupted) as raised:
+        run_live(protocol(ANYTIME, problems=3), "P1", tmp_path, speed=20.0,
+                 driver=in_session(lambda s: None))
+    assert raised.value.folders == [] and list(tmp_path.iterdir()) == []
+
+
 def closed_with(monkeypatch, tmp_path, before_journal) -> Path:
     """A 3-problem live session whose closing calls ``before_journal()`` as it finishes its
     journal, and is interrupted by it; returns the session's folder."""

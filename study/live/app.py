@@ -24,6 +24,7 @@ import json
 import math
 import os
 import re
+import shutil
 import signal
 import sys
 import threading
@@ -819,8 +820,15 @@ def run_live(protocol: Protocol, participant: str, out: Path, *, speed: float = 
                 break
             stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
             folder = out / f"{participant}__{protocol.name}__{condition.name}__{stamp}"
-            session = LiveSession(protocol, condition, participant, folder, window, controls,
-                                  speed=speed, driver=driver, part=position + 1)
+            try:
+                session = LiveSession(protocol, condition, participant, folder, window,
+                                      controls, speed=speed, driver=driver, part=position + 1)
+            except KeyboardInterrupt:
+                # Stopped while the session was set up (a second or so): the person saw none
+                # of it, and its folder holds nothing of theirs - left, it would be a session
+                # without a record, counted as one of theirs by the next run.
+                shutil.rmtree(folder, ignore_errors=True)
+                raise
             folders.append(folder)
             session.run()
             if session.quit:
