@@ -784,8 +784,13 @@ def test_a_stop_while_a_session_is_set_up_leaves_no_folder_behind(tmp_path, monk
     none of it, so no folder without a record is left to be counted as one of theirs."""
     from study.live import app
 
-    def stopped(*args, **kwargs):
-        raise KeyboardInterrupt
+    build = app.build_session
+
+    def stopped(*args, plan=None, **kwargs):
+        if plan is not None and plan.journal is not None:  # (the warm-up records to memory)
+            assert (plan.journal.parent / "protocol.toml").is_file()  # the folder is made
+            raise KeyboardInterrupt
+        return build(*args, plan=plan, **kwargs)
 
     monkeypatch.setattr(app, "build_session", stopped)
     with pytest.raises(app.LiveInterrupted) as raised:
