@@ -251,7 +251,7 @@ class ScheduledSession:
         self._trace = learner.new_trace(world.max_steps) if recorder.full else None
         self.robot: simpy.Process | None = None
         #: how a problem without a teacher runs (a generator function of problem and mode)
-        self.alone = self._alone_compiled
+        self.alone = self.alone_compiled
 
     # --- lifecycle --------------------------------------------------------------------
 
@@ -548,7 +548,7 @@ class ScheduledSession:
         self._start_cell = start
         return self.env.now, start
 
-    def _alone_compiled(self, problem: int, mode: Mode):
+    def alone_compiled(self, problem: int, mode: Mode):
         """A problem without a teacher: one compiled call, the clock moved by its steps."""
         start_s, start = yield from self.begin_alone(problem)
         steps, cell, error = self.learner.run_problem(
@@ -561,6 +561,15 @@ class ScheduledSession:
         self.finish_problem(ProblemRecord(problem, mode.name.lower(), steps,
                                    bool(self.world.tables.food[cell]), error, start_s,
                                    self.env.now))
+
+    def alone_paced(self, problem: int, mode: Mode):
+        """A problem without a teacher stepped on the clock, every step ``step_s`` and
+        recorded (what a person watches in a live session), not in one compiled call: the
+        same learning, at the clock's pace."""
+        yield from self._problem(problem, mode.name.lower(), mode, self._alone_step)
+
+    def _alone_step(self, problem: int):
+        return (yield from self._own_move())
 
     def _move(self, action: int, who: str = "learner"):
         """Execute ``action`` in the world and reinforce; return (terminated, truncated)."""

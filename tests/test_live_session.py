@@ -435,6 +435,8 @@ trials = 1
 name = "alone"
 [conditions.teaching]
 timing = "none"
+[conditions.clock]
+available_s = 5.0
 """
 
 
@@ -797,6 +799,37 @@ def test_a_stop_while_a_session_is_set_up_leaves_no_folder_behind(tmp_path, monk
         run_live(protocol(ANYTIME, problems=3), "P1", tmp_path, speed=20.0,
                  driver=in_session(lambda s: None))
     assert raised.value.folders == [] and list(tmp_path.iterdir()) == []
+
+
+def test_a_condition_without_teaching_is_watched_at_the_clocks_pace_for_the_teachers_time(
+        tmp_path):
+    """'Just watch it': the robot steps on the clock, shown and recorded step by step, for
+    the teacher's time (here 8 s of clock at speed 20), then the rest runs at full speed; it
+    ran all at full speed before, nothing to watch."""
+    seen = []
+
+    def driver(s):
+        if not isinstance(s, LiveSession):
+            pygame.event.post(key(pygame.K_RETURN))
+        elif s.screen == "session":
+            seen.append(s.env.now)
+        elif s.screen == "questionnaire":
+            post_quit()
+
+    watch = """
+    [[conditions]]
+    name = "watch"
+    """
+    [folder] = run_live(protocol(watch, problems=200, available_s=8.0), "P1", tmp_path,
+                        speed=20.0, driver=driver)
+    assert len(seen) > 10 and seen == sorted(seen) and 7.0 <= seen[-1] <= 8.0 + 1.0
+    events = events_of(folder)
+    steps = events[events["kind"] == "step"]
+    # every step of the watched part is on the clock, a step_s apart within a problem
+    watched = steps[steps["sim_time"] <= 8.0]
+    assert len(watched) >= 5 and (watched["who"] == "learner").all()
+    record = json.loads((folder / "session.json").read_text())
+    assert (record["status"], record["problems"]) == ("complete", 200)
 
 
 def closed_with(monkeypatch, tmp_path, before_journal) -> Path:

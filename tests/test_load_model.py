@@ -668,3 +668,17 @@ def test_the_simulated_persons_distributions_match_their_settings(woods2):
         40.0, rel=0.03)
     assert np.mean([dwell.attention_dwell(False) for _ in range(20000)]) == pytest.approx(
         10.0, rel=0.03)
+
+
+def test_a_problem_without_a_teacher_stepped_on_the_clock_learns_as_the_compiled_one():
+    """What a live session's watched part runs (ScheduledSession.alone_paced): every step on
+    the clock, the same problems as the compiled call that a sweep runs."""
+    tables = []
+    for paced in (False, True):
+        built = build_session(Condition(name="alone"), 0, run_seed=4, problems=60)
+        if paced:
+            built.scheduler.alone = built.scheduler.alone_paced
+        tables.append(built.run().problems)
+    compiled, stepped = tables
+    for column in ("steps", "food", "macro", "micro", "system_error", "start_s", "end_s"):
+        assert stepped[column].tolist() == compiled[column].tolist(), column

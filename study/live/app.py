@@ -345,6 +345,11 @@ class LiveSession:
                                                            flush_interval_s=0.0))
         self.scheduler = self.built.scheduler
         self.recorder = self.built.recorder
+        #: a condition without teaching is watched for the teacher's time, the robot stepping
+        #: on the clock, then runs at full speed like every other part after the person's
+        self.watching_alone = self.condition.teaching.timing is Timing.NONE
+        if self.watching_alone:
+            self.scheduler.alone = self._alone_while_watched
         self.recorder.defer = True  # flushed right after each frame is shown (see run)
         from study.live.window import View
 
@@ -447,7 +452,7 @@ class LiveSession:
                 self.handle(command)
             if self.driver is not None:
                 self.driver(self)
-            if not self.scheduler.present:
+            if not self._person_part():
                 break
             # A stall of the loop (a slow flush, the machine busy) is lost time: the clock goes
             # on from where it was, at most one frame on, instead of catching up in a burst of
@@ -480,6 +485,20 @@ class LiveSession:
         """The session clock that the wall clock ``wall`` has reached (the clock's stalls
         taken out)."""
         return self.env.env_start + (wall - self.env.real_start) * self.speed
+
+    def _person_part(self) -> bool:
+        """Whether the person's part goes on: the teacher is there, or (no teaching) the
+        watching time has not run out."""
+        if self.watching_alone:
+            return self.env.now < self.condition.clock.available_s
+        return self.scheduler.present
+
+    def _alone_while_watched(self, problem: int, mode):
+        scheduler = self.scheduler
+        if self._person_part():
+            yield from scheduler.alone_paced(problem, mode)
+        else:
+            yield from scheduler.alone_compiled(problem, mode)
 
     def _run_alone(self, robot) -> None:
         """The person's part is over: the rest runs at full speed, the window showing how far.
