@@ -383,7 +383,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
     from study.backends import interrupt_on
     from study.live.app import LiveInterrupted, run_live
     from study.protocol import load_protocol
-    from study.teaching import Timing
+    from study.teaching import TeacherConfig, TeacherKind, Timing
 
     protocol = load_protocol(args.protocol)
     if not 0 < args.speed < math.inf:  # (NaN fails both; an endless speed has no real time)
@@ -392,6 +392,16 @@ def _cmd_live(args: argparse.Namespace) -> int:
     from study.live.app import participant_order
 
     order = participant_order(protocol, args.participant, args.from_part)
+    # (a teacher left at the default is no one's choice; one set to a simulated kind - a
+    # protocol for `study run` - is easily the wrong file here)
+    simulated = [f"'{c.name}' ({c.teaching.teacher.kind.value})" for c in protocol.conditions
+                 if c.teaching.timing is not Timing.NONE
+                 and c.teaching.teacher.kind is not TeacherKind.JOYSTICK
+                 and c.teaching.teacher != TeacherConfig()]
+    if simulated:
+        print(f"study: note: the person teaches every condition; the simulated teachers of "
+              f"{', '.join(simulated[:4])}{' ...' if len(simulated) > 4 else ''} are not used "
+              f"(set kind = \"joystick\" to say so)", file=sys.stderr)
     if all(c.teaching.timing is Timing.NONE for c in protocol.conditions):
         # (a block of watching only can be meant - a baseline - but is easily a wrong file)
         print(f"study: note: no condition of '{protocol.name}' asks the person to teach: they "

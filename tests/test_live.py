@@ -263,6 +263,16 @@ def test_the_live_command_runs_until_the_person_quits(tmp_path, capsys):
                  str(tmp_path / "out2")]) == 0
     assert ("study: note: no condition of 'watch' asks the person to teach: they watch the "
             "robot learn alone, then answer the questionnaire") in capsys.readouterr().err
+    # a protocol of simulated teachers (one for `study run`) is said to be taught by the person
+    simulated = tmp_path / "sim.toml"
+    simulated.write_text('name = "sim"\nproblems = 20\n[[conditions]]\nname = "a"\n'
+                         '[conditions.teaching]\ntiming = "anytime"\nbudget = 3\n'
+                         'teacher = { kind = "human" }\n')
+    quit_at_once()
+    assert main(["live", str(simulated), "--participant", "P1", "--out",
+                 str(tmp_path / "out3")]) == 0
+    assert ("study: note: the person teaches every condition; the simulated teachers of 'a' "
+            "(human) are not used (set kind = \"joystick\" to say so)") in capsys.readouterr().err
     # it ended before anything ran: the command says how to go on (docs/live.md: --from-part)
     # (with the --out it was given: followed, the parts land in one folder)
     assert out.rstrip().endswith(f"the run ended before part 1 began; to go on: study live "
