@@ -765,11 +765,53 @@ class _ReactionModel:
                 found = optimize.minimize(self._objective, theta, method="L-BFGS-B",
                                           bounds=bounds)
                 theta = found.x
-        return _ReactionFit(self.unpack(theta), self._intervals(theta))
+        intervals = self._intervals(theta)
+        # At a bound (no lapse seen, say) the likelihood's slope is not zero there and the Wald
+        # interval does not hold (0 misses in 41 gave 0-0.306): a likelihood-ratio interval
+        # instead, for each parameter whose Wald interval reaches a bound.
+        bounds = self._bounds()
+        profiled = set()
+        for i, name in enumerate(self.free):
+            low, high = intervals[name]
+            if math.isnan(low) or not (low <= bounds[i][0] or high >= bounds[i][1]):
+                continue
+            intervals[name] = self._profile_interval(theta, i)
+            profiled.add(name)
+        return _ReactionFit(self.unpack(theta), intervals, frozenset(profiled))
+
+    def _profile_interval(self, theta: np.ndarray, i: int) -> tuple[float, float]:
+        """The 95% likelihood-ratio interval of parameter ``i``: where the log-likelihood,
+        maximised over the others, is within chi2(1, 0.95) / 2 of its maximum (clipped at the
+        parameter's bounds)."""
+        bounds = self._bounds()
+        best = self._objective(theta)
+        others = [j for j in range(len(theta)) if j != i]
+        threshold = stats.chi2.ppf(0.95, 1) / 2
+
+        def excess(value: float) -> float:
+            def with_value(rest: np.ndarray) -> float:
+                full = theta.copy()
+                full[i] = value
+                full[others] = rest
+                return self._objective(full)
+
+            found = optimize.minimize(with_value, theta[others], method="L-BFGS-B",
+                                      bounds=[bounds[j] for j in others])
+            return min(found.fun, with_value(theta[others])) - best - threshold
+
+        limits = []
+        for end in bounds[i]:
+            if not math.isfinite(end):  # (the audible extra: as far as the answers allow)
+                end = theta[i] + 60.0
+            if end == theta[i] or excess(end) <= 0:
+                limits.append(float(np.clip(end, *bounds[i])))
+            else:
+                limits.append(float(optimize.brentq(excess, theta[i], end, xtol=1e-5)))
+        return limits[0], limits[1]
 
     def _intervals(self, theta: np.ndarray) -> dict[str, tuple[float, float]]:
         """Wald intervals from a finite-difference Hessian (one-sided steps at a bound, where
-        the interval is only indicative)."""
+        :meth:`fit` replaces them with likelihood-ratio intervals)."""
         bounds = self._bounds()
         steps = np.array([1e-4 * max(1.0, abs(x)) for x in theta])
         for i, (_, high) in enumerate(bounds):  # (forward steps: only the upper bound turns them)
@@ -837,6 +879,14 @@ class _ReactionModel:
 class _ReactionFit:
     values: dict[str, float]
     intervals: dict[str, tuple[float, float]]
+    profiled: frozenset[str] = frozenset()
+    """The parameters at (or near) a bound, whose interval is a likelihood-ratio one."""
+
+    def interval(self, name: str, unit: str = "") -> str:
+        """``95% CI low-high`` of ``name``, saying when it is a likelihood-ratio interval."""
+        low, high = self.intervals[name]
+        how = " (likelihood ratio: at a bound)" if name in self.profiled else ""
+        return f"95% CI {low:.3f}-{high:.3f}{unit}{how}"
 
     def report(self, model: _ReactionModel, warnings: list[str], notes: list[str]) -> list[Fit]:
         """The report's lines for reactions, lapses, vigilance and the audible extra."""
@@ -855,6 +905,13 @@ class _ReactionFit:
         if flat:
             warnings.append(f"the data hardly tell {', '.join(flat)} (the likelihood is flat "
                             f"there: no interval); record more, or longer, sessions")
+        # (a likelihood-ratio interval over all the values allowed: nothing was learnt)
+        everything = [_FIELD[name] for name, bound in zip(model.free, model._bounds())
+                      if name in self.profiled and ci[name][0] <= bound[0]
+                      and ci[name][1] >= min(bound[1], v[name] + 60.0)]
+        if everything:
+            warnings.append(f"the data hardly tell {', '.join(everything)} (its 95% interval "
+                            f"spans every value allowed); record more, or longer, sessions")
         notes.append("reaction time KS: answers against the fitted lognormal truncated at their "
                      "patience, whole reactions against the lognormal; its p-value is "
                      "optimistic, as the parameters were fitted to the same data")
@@ -876,7 +933,6 @@ class _ReactionFit:
                                     f"({p:g} s; fitted P(RT > patience) = {slow:.2f}): the "
                                     f"median is extrapolated from the fast ones")
         if "lapse" in model.free:
-            low, high = ci["lapse"]
             thirds = model.misses_by_time(v)
             chi2 = sum((o - e) ** 2 / var for _, o, e, var in thirds if var > 0)
             df = max(1, len(thirds) - (2 if "drop" in model.free else 1))
@@ -885,7 +941,7 @@ class _ReactionFit:
             predicted = "/".join(f"{e / n_:.0%}" for n_, _, e, _ in thirds)
             under = "" if "drop" in model.free else " (under the default vigilance drop)"
             rows.append(Fit("lapse rate", f"{v['lapse']:.3f}", total,
-                            f"95% CI {low:.3f}-{high:.3f}{under}; misses by time on task "
+                            f"{self.interval('lapse')}{under}; misses by time on task "
                             f"(thirds) {shares}, fitted {predicted} (chi2 p = {p_value:.2f})"))
             if p_value < POOR_FIT_P:
                 warnings.append(f"the missed requests do not follow the fitted lapse and "
@@ -894,9 +950,8 @@ class _ReactionFit:
             rows.append(Fit("lapse rate", f"kept {v['lapse']} (default)", total,
                             f"too few requests while watching (need {MIN_REQUESTS})"))
         if "drop" in model.free:
-            low, high = ci["drop"]
             rows.append(Fit("vigilance drop", f"{v['drop']:.3f}", total,
-                            f"95% CI {low:.3f}-{high:.3f} (tau {model.tau:g} s, its default)"))
+                            f"{self.interval('drop')} (tau {model.tau:g} s, its default)"))
         else:
             span = float(np.max(np.concatenate([model.watched.time, model.heard.time]),
                                 initial=0.0))
@@ -905,9 +960,8 @@ class _ReactionFit:
                             f"{model.tau:g} s (tau)" if "lapse" in model.free else
                             "too few requests"))
         if model.fit_extra:
-            low, high = ci["extra"]
             rows.append(Fit("audible extra", f"{v['extra']:.3f} s", len(model.heard),
-                            f"95% CI {low:.3f}-{high:.3f} s (audible requests from away)"))
+                            f"{self.interval('extra', ' s')} (audible requests from away)"))
         else:
             why = (f"too few audible requests raised while away (need {MIN_REQUESTS})"
                    if model.heard_found else "no audible request raised while away")

@@ -41,8 +41,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from study.errors import (ConfigError, MapError, ProtocolError, RunFolderError,
-                          did_you_mean)
+from study.errors import ConfigError, MapError, ProtocolError, RunFolderError, did_you_mean
 from study.ics.config import SYNONYMS, ICSConfig, XCSConfig
 from study.live.input import LiveConfig
 from study.load_model import ClockConfig, LoadConfig

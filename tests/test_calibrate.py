@@ -640,3 +640,17 @@ def test_a_replay_teacher_refuses_an_event_table_without_what_it_re_applies(gene
         ReplayTeacher.read_session(damaged)
     assert str(refused.value) == (f"{damaged}: expected an event table with the column(s) who "
                                   f"(what a replay teacher re-applies), found one without them")
+
+
+def test_a_lapse_rate_at_its_bound_gets_a_likelihood_ratio_interval(tmp_path):
+    """No request missed in 32: the lapse rate's maximum is at 0, where the Wald interval does
+    not hold (it gave 0-0.346 here); the likelihood-ratio one is about 1 - exp(-1.92 / 32)."""
+    never = dataclasses.replace(TRUE, lapse_rate=0.0, vigilance_drop=0.0)
+    run = _generate(tmp_path, never, seed=3, experiments=1, available_s=120.0, problems=200,
+                    patience_s=5.0)
+    result = calibrate([run])
+    [lapse] = [line for line in result.report().splitlines() if line.startswith("lapse rate")]
+    assert result.factors.lapse_rate == 0.0 and "n = 32" in lapse
+    assert "95% CI 0.000-0.058 (likelihood ratio: at a bound)" in lapse, lapse
+    # a reaction time well inside its bounds keeps its Wald interval
+    assert "likelihood ratio" not in result.report().splitlines()[0]
