@@ -60,11 +60,11 @@ from scipy import optimize, stats
 from study.errors import ProtocolError, StudyError
 from study.load_model import log_end
 from study.protocol import Condition
-from study.recording.files import live_session_record, locate, speed_off_real_time
-from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, check_columns, read_events
+from study.recording.files import event_tables, live_session_record, locate, speed_off_real_time
+from study.recording.table import check_columns, read_events
 from study.sweep import stored_protocol
 from study.teachers.human import DwellModel, HumanFactors, ReactionModel
-from study.teaching import CueKind, Timing
+from study.teaching import CueKind, TeacherConfig, Timing
 from study.world import grid_tables, load_map
 
 MIN_REACTIONS = 20
@@ -483,21 +483,6 @@ def _session_context(events_path: Path, events: pd.DataFrame,
 # the fit
 
 
-def _sessions_of(path: Path) -> list[Path]:
-    """The event tables of every session in a folder (a run folder's are in its sessions/),
-    a journal standing for a session without its whole table; a file, or a folder holding
-    none, as it is (for :func:`locate` to say what it finds there)."""
-    folder = path / "sessions" if (path / "sessions").is_dir() else path
-    if not folder.is_dir():
-        return [path]
-    tables: dict[str, Path] = {}
-    for suffix in (JOURNAL_SUFFIX, TABLE_SUFFIX):  # (a whole table replaces its journal)
-        for table in folder.glob(f"*{suffix}"):
-            if not table.name.startswith("."):  # (hidden: copies, temporaries)
-                tables[table.name.removesuffix(suffix)] = table
-    return [tables[name] for name in sorted(tables)] or [path]
-
-
 #: The event columns the fit reads.
 _COLUMNS = ("kind", "seq", "sim_time", "wall_time", "problem", "state", "request", "cell",
             "action", "latency_s", "detail")
@@ -519,7 +504,7 @@ def calibrate(paths: list[Path]) -> Calibration:
     """Fit a simulated teacher to the recorded sessions at ``paths`` (a session's folder or
     event table; a folder of sessions, such as a run folder, stands for all of them; a
     session given twice counts once)."""
-    paths = [session for path in map(Path, paths) for session in _sessions_of(path)]
+    paths = [session for path in map(Path, paths) for session in event_tables(path)]
     if not paths:
         raise StudyError("calibrate: expected at least one recorded session, found none")
     samples, notes, protocols = [], [], {}
@@ -561,11 +546,39 @@ def calibrate(paths: list[Path]) -> Calibration:
         samples.append(session_samples(events, condition))
     pooled = []
     if len(teachers) > 1:  # (a run folder stands for all its sessions: all its teachers)
+        names = _told_apart(teachers)
         pooled.append("the sessions were taught by " + ", ".join(
-            f"{name} ({', '.join(dict.fromkeys(conditions))})"
-            for name, conditions in teachers.values()) + ": they are fitted as one person; "
+            f"{names[key]} ({', '.join(dict.fromkeys(conditions))})"
+            for key, (_, conditions) in teachers.items()) + ": they are fitted as one person; "
             "give the sessions of one teacher to fit that one")
     return _fit(samples, len(read), list(dict.fromkeys(notes)), pooled)
+
+
+def _told_apart(teachers: dict[object, tuple[str, list[str]]]) -> dict[object, str]:
+    """Each teacher's name, with the settings that tell apart simulated ones of one name (two
+    unnamed people are both called after their kind)."""
+    names = {key: name for key, (name, _) in teachers.items()}
+    for name in set(names.values()):
+        same = [key for key in names if names[key] == name and isinstance(key, TeacherConfig)]
+        if len(same) < 2:
+            continue
+        settings = [_settings(key) for key in same]
+        differ = [k for k in settings[0] if len({str(s.get(k)) for s in settings}) > 1][:2]
+        for key, values in zip(same, settings):
+            names[key] = f"{name} [{', '.join(f'{k} = {values.get(k)}' for k in differ)}]"
+    return names
+
+
+def _settings(config) -> dict[str, object]:
+    """A config's settings, nested ones as ``table.key``."""
+    out = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value):
+            out.update({f"{f.name}.{k}": v for k, v in _settings(value).items()})
+        else:
+            out[f.name] = value
+    return out
 
 
 def _fit(samples: list[SessionSamples], sessions: int, notes: list[str],

@@ -452,11 +452,14 @@ def _check_live_out(out: Path) -> None:
     if out.is_dir() and ((out / "session.json").is_file() or is_run_folder(out)):
         raise StudyError(f"--out {out}: expected a folder to hold the session folders, found a "
                          f"recorded session's or run's own folder (give the folder it is in)")
-    # made and written to now: a folder that cannot be (no permission, a read-only or virtual
-    # file system) was found only as the first session began
+    # written to now, in it or in the nearest folder there to make it in: one that cannot be
+    # (no permission, a read-only or virtual file system) was found only as the first session
+    # began; nothing is made yet (another option may still be refused)
+    there = out
+    while not there.exists() and there != there.parent:
+        there = there.parent
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        descriptor, probe = tempfile.mkstemp(dir=out, prefix=".write-test-")
+        descriptor, probe = tempfile.mkstemp(dir=there, prefix=".write-test-")
         os.close(descriptor)
         os.unlink(probe)
     except OSError as exc:

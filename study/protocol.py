@@ -180,6 +180,8 @@ class _Reader:
         self.map_copies: dict[str, Path] = {}
         #: a run folder's resolved protocol (see parse_protocol)
         self.recorded = False
+        #: each replay session found: the reader of the file and the key that first named it
+        self.session_sources: dict[str, tuple[_Reader, str]] = {}
 
     def fail(self, key_path: str, message: str) -> typing.NoReturn:
         line = self.lines.of(key_path)
@@ -451,6 +453,7 @@ def _teacher_preset(reader: _Reader, name: str, table: dict,
     # the file's own reader: its messages name the file, its line and its key
     own = _Reader(str(spec), text, base_dir=spec.parent)
     own.recorded = reader.recorded
+    own.session_sources = reader.session_sources  # (one protocol's: shared by its files)
     if "file" in teacher:  # a teacher file naming another (a protocol's teacher, say)
         if spec.resolve() in read:
             chain = " -> ".join(str(f) for f in (*read, spec.resolve()))
@@ -496,8 +499,9 @@ def _condition(reader: _Reader, raw: dict, path: str, defaults: dict[str, Any]) 
     written = raw.get("teaching", {})
     where = (f"{path}.teaching.teacher" if isinstance(written, dict) and "teacher" in written
              else "teaching.teacher")
-    teacher = _with_session_found(reader, teaching.teacher.own_settings(), where,
-                                  check=teaching.timing is not Timing.NONE)
+    teacher = _with_session_found(reader, teaching.teacher.own_settings(), where)
+    if teaching.timing is not Timing.NONE:
+        _check_session(reader, teacher)
     tables["teaching"] = dataclasses.replace(teaching, teacher=teacher)
     return Condition(name=name, **tables)
 
@@ -537,30 +541,37 @@ def _build_over(reader: _Reader, cls: type, table: Any, path: str, base: Any) ->
     return built
 
 
-def _with_session_found(reader: _Reader, teacher: TeacherConfig, key_path: str,
-                        check: bool = True) -> TeacherConfig:
+def _with_session_found(reader: _Reader, teacher: TeacherConfig,
+                        key_path: str) -> TeacherConfig:
     """A replay teacher with its recorded session found as a map is: a relative path from the
     protocol's folder, else from the current directory; stored absolute once found, so that a
-    run folder's protocol.toml does not depend on where it was run.
-
-    A session that is not there is refused at the line that names it (``key_path``'s
-    ``session``, else the nearest line above it: a condition's reference to a named teacher).
-    Not checked: a run folder's own protocol (``reader.recorded``), since a finished run's
-    protocol loads for its analysis after the session has moved, nor without ``check`` (a
-    condition without teaching, which reads no session). What the session holds
-    (taught steps, its map) is checked before a run (``study.sweep``)."""
+    run folder's protocol.toml does not depend on where it was run. Where it was first named
+    (``key_path``'s ``session``, in ``reader``'s file) is kept for :func:`_check_session`."""
     if teacher.kind is not TeacherKind.REPLAY or not teacher.session:
         return teacher
     session = _located(reader, teacher.session, Path.exists)
-    if check and not reader.recorded:
-        from study.recording.files import locate  # (pyarrow: only for a replay teacher)
-
-        try:
-            locate(Path(session))
-        except RunFolderError as exc:
-            label = f"teacher '{teacher.label}': " if teacher.label else ""
-            reader.fail(f"{key_path}.session", f"{label}{exc}")
+    reader.session_sources.setdefault(session, (reader, f"{key_path}.session"))
     return dataclasses.replace(teacher, session=session)
+
+
+def _check_session(reader: _Reader, teacher: TeacherConfig) -> None:
+    """Refuse a replay teacher's session that is not there, at the line that names it: its
+    ``[teachers.NAME]`` or teacher file, the condition's teacher table or ``[teaching.teacher]``
+    (a condition that names a teacher defined elsewhere in a way this cannot find: the nearest
+    line above the key). Called for the conditions with teaching alone: a teacher nobody
+    teaches with reads no session. Not checked: a run folder's own protocol
+    (``reader.recorded``), which loads for its analysis after the session has moved. What the
+    session holds (taught steps, its map) is checked before a run (``study.sweep``)."""
+    if teacher.kind is not TeacherKind.REPLAY or not teacher.session or reader.recorded:
+        return
+    from study.recording.files import locate  # (pyarrow: only for a replay teacher)
+
+    try:
+        locate(Path(teacher.session))
+    except RunFolderError as exc:
+        named, key_path = reader.session_sources[teacher.session]
+        label = f"teacher '{teacher.label}': " if teacher.label else ""
+        named.fail(key_path, f"{label}{exc}")
 
 
 def _located(reader: _Reader, spec: str, found: typing.Callable[[Path], bool]) -> str:

@@ -234,8 +234,9 @@ def test_participants_are_told_apart_without_a_protocol_and_people_by_their_sett
     runs = [_generate(tmp_path / name, human, seed=5, experiments=1, available_s=300.0,
                       problems=100, patience_s=3.0) for name, human in (("a", TRUE), ("b", fast))]
     assert [w for w in calibrate(runs).warnings if "taught by" in w] == [
-        "the sessions were taught by human (gen-passive), human (gen-passive): they are fitted "
-        "as one person; give the sessions of one teacher to fit that one"]
+        "the sessions were taught by human [human.rt_median_s = 0.8] (gen-passive), human "
+        "[human.rt_median_s = 0.5] (gen-passive): they are fitted as one person; give the "
+        "sessions of one teacher to fit that one"]
     # the same person's sessions in two runs are one teacher
     again = _generate(tmp_path / "c", TRUE, seed=6, experiments=1, available_s=300.0,
                       problems=100, patience_s=3.0)

@@ -310,6 +310,10 @@ def test_an_out_that_cannot_hold_session_folders_is_refused_before_the_window(tm
         assert f"--out {out}: {found}" in said.err, said.err
         assert "parts in order" not in said.out  # (before anything starts)
     assert sorted(p.name for p in session.iterdir()) == ["session.json"]
+    # the check makes nothing: refused for another reason, the run leaves no folder behind
+    assert main(["live", str(path), "--participant", "no id", "--out",
+                 str(tmp_path / "new" / "live")]) == 2
+    assert "--participant" in capsys.readouterr().err and not (tmp_path / "new").exists()
 
 
 def test_a_participant_with_sessions_in_the_folder_already_is_noted(tmp_path, capsys):

@@ -806,13 +806,16 @@ def test_a_condition_without_teaching_is_watched_at_the_clocks_pace_for_the_teac
     """'Just watch it': the robot steps on the clock, shown and recorded step by step, for
     the teacher's time (here 8 s of clock at speed 20), then the rest runs at full speed; it
     ran all at full speed before, nothing to watch."""
-    seen = []
+    seen, on_food, shown_present = [], [], []
 
     def driver(s):
         if not isinstance(s, LiveSession):
             pygame.event.post(key(pygame.K_RETURN))
         elif s.screen == "session":
             seen.append(s.env.now)
+            world = s.scheduler.world
+            on_food.append(bool(world.tables.food[world.cell]))
+            shown_present.append(s.view.teacher_present)
         elif s.screen == "questionnaire":
             post_quit()
 
@@ -823,6 +826,11 @@ def test_a_condition_without_teaching_is_watched_at_the_clocks_pace_for_the_teac
     [folder] = run_live(protocol(watch, problems=200, available_s=8.0), "P1", tmp_path,
                         speed=20.0, driver=driver)
     assert len(seen) > 10 and seen == sorted(seen) and 7.0 <= seen[-1] <= 8.0 + 1.0
+    # the robot is seen on its way (a compiled problem puts it on the food at its start, and
+    # it waits there for the problem's time), and the window does not say the part is done
+    assert sum(on_food) < len(on_food) / 2, on_food
+    # (until its end: the view drawn last may be of the clock past the watching time)
+    assert all(shown for now, shown in zip(seen, shown_present) if now < 7.5), shown_present
     events = events_of(folder)
     steps = events[events["kind"] == "step"]
     # every step of the watched part is on the clock, a step_s apart within a problem

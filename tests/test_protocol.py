@@ -344,12 +344,19 @@ def test_a_replayed_session_that_is_not_there_is_refused_at_its_line(tmp_path, m
         load_protocol(path)
     assert str(refused.value).startswith(f"{path}, ") and fragment.format(
         "gone/person__000") in str(refused.value) and "found nothing there" in str(refused.value)
-    # a condition without teaching reads no session, and a run folder's protocol loads as
-    # it was recorded, its sessions moved or not
+    # a condition without teaching reads no session, nor does a named teacher nobody teaches
+    # with, and a run folder's protocol loads as it was recorded, its sessions moved or not
     if missing == "wide":
         path.write_text(REPLAYED.format(**sessions).rpartition("[[conditions]]")[0])
         assert [c.name for c in load_protocol(path).conditions] == ["alone", "by-name",
                                                                     "inline"]
+    elif missing == "preset":
+        unused = REPLAYED.format(**sessions).replace('timing = "anytime", teacher = "old"',
+                                                     'timing = "none", teacher = "old"')
+        path.write_text(unused)
+        assert load_protocol(path).conditions[1].name == "by-name"
+        path.write_text(unused.replace('teacher = "old"', 'teacher = { kind = "human" }'))
+        assert load_protocol(path).conditions[1].teaching.teacher.kind.value == "human"
     else:
         assert load_protocol(path, recorded=True).conditions[2].name == "inline"
 

@@ -625,7 +625,7 @@ class LiveSession:
         elif teaching.timing in (Timing.PASSIVE, Timing.ANYTIME):
             v.budget_left = max(0, teaching.budget - s.used)
         v.request = s.open_request is not None
-        v.teacher_present = s.present
+        v.teacher_present = self._person_part()  # (a watched part is the person's too)
         v.problem = s.recorder.problem
         holds = self._holds
         v.paused = (QuitGuard.QUESTION if "quit" in holds
@@ -641,7 +641,8 @@ class LiveSession:
     def questionnaire(self) -> dict | None:
         """The NASA-TLX, answered in the window; every answer is recorded with the session.
 
-        None if the person quit instead of answering (no default is taken for an answer).
+        None if the person quit before confirming the ratings (no default is taken for an
+        answer); a quit in the pairs keeps the ratings (see :meth:`_recorded_answers`).
         """
         self.screen = "questionnaire"
         q = self.tlx = Questionnaire(weighted=self.protocol.live.weighted_tlx)

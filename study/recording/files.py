@@ -57,6 +57,31 @@ def _session_of(path: Path) -> str:
     return path.stem
 
 
+def _session_folder(path: Path) -> Path:
+    """Where a folder's sessions are: a run folder's in its sessions/."""
+    return path / "sessions" if (path / "sessions").is_dir() else path
+
+
+def _recorded_files(folder: Path) -> list[Path]:
+    """The session files in ``folder`` (hidden ones - copies, temporaries - left out)."""
+    return [p for p in folder.iterdir() if p.name.endswith((".rrd", TABLE_SUFFIX, JOURNAL_SUFFIX))
+            and not p.name.startswith(".")]
+
+
+def event_tables(path: Path) -> list[Path]:
+    """The event table of every session in a folder (a run folder's in its sessions/), by
+    session name, a journal standing for a session without its whole table; a file, or a
+    folder holding none, as it is (for :func:`locate` to say what it finds there)."""
+    if not path.is_dir():
+        return [path]
+    tables: dict[str, Path] = {}
+    for file in _recorded_files(_session_folder(path)):
+        if not file.name.endswith(".rrd") and (file.name.endswith(TABLE_SUFFIX)
+                                               or _session_of(file) not in tables):
+            tables[_session_of(file)] = file  # (a whole table replaces its journal)
+    return [tables[name] for name in sorted(tables)] or [path]
+
+
 def _files_in(folder: Path, name: str) -> SessionFiles:
     rrd = folder / f"{name}.rrd"
     table = folder / f"{name}{TABLE_SUFFIX}"
@@ -83,12 +108,10 @@ def locate(path: Path, session: str | None = None) -> SessionFiles:
                                  f"'{session}'; give its folder to choose a session, or leave "
                                  f"--session out")
         return _files_in(path.parent, name)
-    folder = path / "sessions" if (path / "sessions").is_dir() else path
+    folder = _session_folder(path)
     run_folder = folder.parent if folder.name == "sessions" else folder
     order = _condition_order(run_folder / "protocol.toml")
-    names = sorted({_session_of(p) for p in folder.iterdir()  # (hidden: copies, temporaries)
-                    if p.name.endswith((".rrd", TABLE_SUFFIX, JOURNAL_SUFFIX))
-                    and not p.name.startswith(".")},
+    names = sorted({_session_of(p) for p in _recorded_files(folder)},
                    key=lambda name: (order.get(name.rpartition("__")[0], len(order)), name))
     recorded = [n for n in names if (folder / f"{n}.rrd").is_file()] or names
     if session is not None:
