@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 import simpy.rt
 
@@ -223,6 +224,17 @@ def test_a_live_session_also_has_the_wall_time(tmp_path):
     assert {"step", "problem", "sim_time", "wall_time"} <= timelines
     events = read_events(tmp_path / "live__000.events.arrows").table.to_pandas()
     assert events["wall_time"].notna().all()
+    # the animat's start cell is on the wall clock at its problem's first step, not at the
+    # problem's end (there it jumped back to the start after every problem)
+    starts, moves = {}, {}
+    for chunk in RrdReader(tmp_path / "live__000.rrd").stream():
+        if chunk.entity_path == "/world/animat" and not chunk.is_static:
+            batch = chunk.to_record_batch().to_pydict()
+            into = moves if "Points2D:colors" in batch else starts
+            for step, wall in zip(batch["step"], batch["wall_time"]):
+                into.setdefault(step, wall)
+    assert len(starts) == 5 and all(step in moves for step in starts)
+    assert all(starts[step] == moves[step] for step in starts), (starts, moves)
 
 
 def test_the_recorder_checks_fields_and_keeps_interactions_only_by_default():
@@ -303,6 +315,20 @@ def test_replay_and_export_name_what_is_wrong(tmp_path, capsys, recorded):
     assert main(["replay", str(folder / "anytime__000.rrd"), "--session", "anytime__000",
                  "--check"]) == 0
     assert "anytime__000: 80 problems" in capsys.readouterr().out
+    # a table with no more than the columns every reader needs, or one of them of another
+    # type: one line, not a KeyError or ArrowNotImplementedError traceback
+    bare = tmp_path / "bare__000.events.parquet"
+    pq.write_table(pa.table({"session": ["s", "s"], "seq": [0, 1], "sim_time": [0.0, 1.0],
+                             "kind": ["session_start", "session_end"]}), bare)
+    assert main(["export", str(bare)]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"study: error: {bare}: expected an event table with the column(s) "
+                   f"detail (what its summary counts), found one without them\n"), err
+    pq.write_table(pa.table({"session": ["s"], "seq": [0], "sim_time": [0.0], "kind": [3]}),
+                   bare)
+    assert main(["export", str(bare)]) == 2
+    assert capsys.readouterr().err == (f"study: error: {bare}: expected an event table of "
+                                       f"ics-study, found its column kind of type int64\n")
 
 
 @pytest.mark.parametrize("fmt", ["csv", "parquet"])
@@ -320,6 +346,12 @@ def test_export_writes_the_event_table(recorded, tmp_path, fmt):
         row = next(line.split(",") for line in lines[1:] if ",step," in line)
         for column in ("cell", "action", "observation", "moved_to"):
             assert row[header.index(column)] == str(int(steps[column].iloc[0]))
+        # the prediction array in full, as every other number (it was rounded to 6 digits)
+        written = [float(x) for x in frame.loc[frame["kind"] == "step", "prediction"].iloc[-1]
+                   .split(" ")]
+        recorded = list(steps["prediction"].iloc[-1])
+        assert len(written) == 8 and all(a == b or (math.isnan(a) and math.isnan(b))
+                                         for a, b in zip(written, recorded)), (written, recorded)
 
 
 KILL_PROTOCOL = """\

@@ -7,7 +7,7 @@ per event; a field a kind does not have is null. The kinds and their fields:
 ================  ==========================================================================
 kind              fields
 ================  ==========================================================================
-session_start     ``detail``: the condition; ``value``: the run seed
+session_start     ``detail``: the condition (the run's seed is in its protocol.toml)
 step              ``cell`` (where the animat acted), ``observation`` (its sensor string),
                   ``action``, ``who`` (learner or teacher), ``reward``, ``moved_to`` (the cell
                   it ended in), ``prediction`` (the prediction array, NaN for null actions),

@@ -29,7 +29,8 @@ import pyarrow.compute as pc
 from study.atomic import is_stream, out_file, write_out
 from study.display import missing_display
 from study.errors import RunFolderError
-from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, EventLog, read_events
+from study.recording.table import (JOURNAL_SUFFIX, TABLE_SUFFIX, EventLog, check_columns,
+                                   read_events)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -335,6 +336,7 @@ def session_status(files: SessionFiles, summary: RrdSummary | None = None) -> st
 
 
 def _table_status(name: str, log: EventLog) -> str:
+    check_columns(log.path, log.table.column_names, ("detail",), "what its summary counts")
     ends = log.table.filter(pc.equal(log.table.column("kind"), "problem_end"))
     trials = pc.sum(pc.equal(ends.column("detail"), "teach")).as_py() or 0
     steps = log.count("step")
@@ -574,8 +576,10 @@ def export_events(files: SessionFiles, fmt: str | None = None, out: Path | None 
         # a CSV of cells, actions and 24-bit observations would read 304.0, 3.0, 106496.0)
         frame = log.table.to_pandas(
             types_mapper=lambda kind: pd.Int64Dtype() if pa.types.is_integer(kind) else None)
-        frame["prediction"] = frame["prediction"].map(
-            lambda v: "" if v is None else " ".join(f"{x:.6g}" for x in v))
+        # (in full, as every other number of the file: "nan" for an action without a rule)
+        if "prediction" in frame:
+            frame["prediction"] = frame["prediction"].map(
+                lambda v: "" if v is None else " ".join(repr(float(x)) for x in v))
 
         def write(file) -> None:
             frame.to_csv(file, index=False)

@@ -110,6 +110,8 @@ class RerunSink:
         self.stream = stream
         self.grid = grid
         self.live = live
+        #: the wall time of each step sent whose problem has not ended yet (live sessions)
+        self._step_walls: dict[int, float] = {}
         self._gone_at: int | None = None  # the seq of the teacher_gone event, once seen
         #: wait at every flush until Rerun has written the data (a killed session then loses
         #: nothing flushed); otherwise Rerun writes it from its own thread moments later
@@ -229,6 +231,9 @@ class RerunSink:
         return np.stack([cells % self.grid.n_cols + 0.5, cells // self.grid.n_cols + 0.5], axis=1)
 
     def _steps(self, rows: pa.RecordBatch, indexes: list) -> None:
+        if self.live:  # (where a problem's start cell goes on the wall clock: its first step)
+            self._step_walls.update(zip(rows.column("step").to_pylist(),
+                                        rows.column("wall_time").to_pylist()))
         moved = rows.column("moved_to").to_numpy()
         by_teacher = pc.equal(rows.column("who"), "teacher").to_numpy(zero_copy_only=False)
         colours = np.where(by_teacher[:, None], TEACHER_COLOUR, ANIMAT_COLOUR).astype(np.uint8)
@@ -246,11 +251,18 @@ class RerunSink:
     def _problem_ends(self, rows: pa.RecordBatch, indexes: list) -> None:
         # The animat's start cell, placed at the problem's first step.
         steps = rows.column("steps").to_numpy()
-        starts = [rr.TimeColumn("step", sequence=rows.column("step").to_numpy() - steps),
+        first_steps = rows.column("step").to_numpy() - steps
+        starts = [rr.TimeColumn("step", sequence=first_steps),
                   rr.TimeColumn("problem", sequence=rows.column("problem").to_numpy()),
                   rr.TimeColumn("sim_time", duration=rows.column("start_s").to_numpy())]
         if self.live:
-            starts.append(indexes[-1])
+            # at its first step's wall time (the problem's end came a problem's time later,
+            # and put there the animat went back to its start after every problem)
+            ends = rows.column("wall_time").to_pylist()
+            walls = [self._step_walls.get(int(step), end) for step, end in zip(first_steps, ends)]
+            done = int(rows.column("step").to_numpy().max())
+            self._step_walls = {k: v for k, v in self._step_walls.items() if k >= done}
+            starts.append(rr.TimeColumn("wall_time", timestamp=np.array(walls)))
         self.stream.send_columns("world/animat", indexes=starts, columns=rr.Points2D.columns(
             positions=self._positions(rows.column("cell").to_numpy())))
         phases = rows.column("detail")

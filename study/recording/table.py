@@ -128,12 +128,22 @@ def read_events(path: Path) -> EventLog:
     return EventLog(table, path, truncated=truncated)
 
 
+#: What every reader of an event table needs, and of which kind.
+_REQUIRED = {"session": pa.types.is_string, "seq": pa.types.is_integer,
+             "sim_time": lambda kind: pa.types.is_floating(kind) or pa.types.is_integer(kind),
+             "kind": pa.types.is_string}
+
+
 def _check_schema(path: Path, schema: pa.Schema) -> None:
-    missing = [name for name in ("session", "seq", "sim_time", "kind") if name not in
-               schema.names]
+    missing = [name for name in _REQUIRED if name not in schema.names]
     if missing:
         raise RunFolderError(f"{path}: expected an event table of ics-study, found a table "
                              f"without {', '.join(missing)}")
+    for name, fits in _REQUIRED.items():
+        kind = schema.field(name).type
+        if not fits(kind):
+            raise RunFolderError(f"{path}: expected an event table of ics-study, found its "
+                                 f"column {name} of type {kind}")
 
 
 def check_columns(path: Path, columns, needed: tuple[str, ...], purpose: str) -> None:
