@@ -29,8 +29,7 @@ import pyarrow.compute as pc
 from study.atomic import is_stream, out_file, write_out
 from study.display import missing_display
 from study.errors import RunFolderError
-from study.recording.table import (JOURNAL_SUFFIX, TABLE_SUFFIX, EventLog, check_columns,
-                                   read_events)
+from study.recording.table import JOURNAL_SUFFIX, TABLE_SUFFIX, EventLog, check_columns, read_events
 
 if TYPE_CHECKING:
     import pandas as pd
