@@ -110,6 +110,9 @@ class Backend:
     """How often :attr:`restart` replaced the executor."""
     lost: Callable[[], str | None] = lambda: None
     """Why the backend can run nothing more (a Dask client that lost its scheduler), if so."""
+    eager: bool = False
+    """Whether a submission runs at once (in-process): the sweep then submits one session at
+    a time, so that each is written as it finishes, not held while others run."""
 
 
 class BackendLost(StudyError):
@@ -123,7 +126,7 @@ def open_backend(spec: BackendSpec) -> Iterator[Backend]:
     if spec.cluster is None:
         workers = spec.workers or 1
         if workers == 1:
-            yield Backend("in-process", InlineExecutor(), slots=lambda: 1)
+            yield Backend("in-process", InlineExecutor(), slots=lambda: 1, eager=True)
             return
         with _process_pool(workers) as backend:
             yield backend

@@ -426,7 +426,9 @@ def stream_sessions(protocol: Protocol, todo: list[Job], folder: Path, backend: 
     def submit_more() -> Job | None:
         """Fill the window; return the session the pool refused because it broke meanwhile
         (a worker died between two results), put back at the front of the queue."""
-        window = 2 * backend.slots() + 2
+        # (queued beyond the workers, so that none waits for the next; run at submission, a
+        # session queued would finish unwritten - an interrupt lost it)
+        window = 1 if backend.eager else 2 * backend.slots() + 2
         while queue and len(pending) < window:
             job = queue.popleft()
             plan = recording_plan(protocol, job, folder, viewer)

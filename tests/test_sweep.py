@@ -351,6 +351,28 @@ def test_a_resume_keeps_what_a_cut_session_recorded_until_it_is_whole(tmp_path, 
     assert (sessions / "a__000.events.parquet").is_file() and (sessions / "a__000.rrd").is_file()
 
 
+def test_in_process_each_session_is_written_as_it_finishes(tmp_path, monkeypatch):
+    # Run at submission, sessions submitted ahead of the one running were finished and held
+    # unwritten: Ctrl-C in the fourth session lost the three before it.
+    from study import sweep
+
+    run, calls = sweep.run_job, []
+
+    def stopped_in_the_fourth(*args, **kwargs):
+        calls.append(args[1])
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        return run(*args, **kwargs)
+
+    monkeypatch.setattr(sweep, "run_job", stopped_in_the_fourth)
+    folder = tmp_path / "run"
+    with pytest.raises(sweep.SweepInterrupted) as stopped:
+        run_protocol(small_protocol(), run_dir=folder, progress=False)
+    assert stopped.value.done == 3 and sweep_status(folder).done == 3
+    written = sorted(p.name for p in (folder / "sessions").glob("*__00?.parquet"))
+    assert written == [f"{sweep.job_name(small_protocol(), job)}.parquet" for job in calls[:3]]
+
+
 def test_a_cut_sessions_journal_kept_aside_by_a_resume_is_still_analysed(tmp_path):
     # A resume moves a cut session's journal to sessions/cut/; stopped before the session ran
     # again, the analysis must still find the problems it had finished.
