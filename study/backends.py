@@ -303,13 +303,46 @@ def interrupt_on(signum: int, before: Callable[[], None] | None = None) -> Itera
     def interrupted(signum, frame):
         if before is not None:
             before()
+        _pending.add(signum)
         raise KeyboardInterrupt
 
+    previous_hook = sys.unraisablehook
+
+    def unraisable(report) -> None:
+        # (the interrupt a finalizer swallowed is delivered again: Python's "Exception
+        # ignored" traceback for it would only bury the sweep's own message)
+        if not (report.exc_type is KeyboardInterrupt and _pending):
+            previous_hook(report)
+
     signal.signal(signum, interrupted)
+    sys.unraisablehook = unraisable
     try:
         yield
+    except KeyboardInterrupt:
+        _pending.discard(signum)  # (delivered)
+        raise
+    else:
+        raise_pending_interrupt()  # one swallowed on its way, and not seen since
     finally:
         signal.signal(signum, default)
+        sys.unraisablehook = previous_hook
+
+
+#: Signals whose KeyboardInterrupt was raised and not yet seen to arrive (see below).
+_pending: set[int] = set()
+
+
+def raise_pending_interrupt() -> None:
+    """Raise the KeyboardInterrupt of a signal (under :func:`interrupt_on`) that was lost.
+
+    A signal handler runs between any two bytecodes of the main thread, also inside a
+    finalizer (``__del__``, a Rerun recording stream collected after its session), where
+    Python prints the exception as ignored and goes on: the stop was lost, and the sweep ran
+    to its end. The sweep calls this between sessions, so that it stops there instead.
+    """
+    if _pending:
+        _pending.clear()
+        raise KeyboardInterrupt
 
 
 class _DaskSlots:

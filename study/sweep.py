@@ -37,6 +37,7 @@ import tempfile
 import time
 import tomllib
 import traceback
+import typing
 from collections import Counter, deque
 from collections.abc import Iterator
 from concurrent.futures.process import BrokenProcessPool
@@ -50,7 +51,8 @@ import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from study.atomic import replace_atomically, write_bytes_atomic
-from study.backends import Backend, BackendLost, BackendSpec, open_backend
+from study.backends import (Backend, BackendLost, BackendSpec, open_backend,
+                            raise_pending_interrupt)
 from study.display import missing_display
 from study.errors import (
     MapError,
@@ -683,6 +685,7 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
                     record["updated"] = _now()
                     _write_record(folder, record)
                     written_at = time.monotonic()
+                raise_pending_interrupt()  # (once the session that finished is written)
         except KeyboardInterrupt:
             record.update(status="interrupted", updated=_now(), pool_restarts=backend.restarts)
             _write_record(folder, record)
@@ -726,6 +729,10 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
         record.update(status="interrupted", updated=_now())
         _write_record(folder, record)
         raise SweepInterrupted(folder, record["sessions_done"], len(everything)) from None
+    except RunFolderError:  # a session table damaged inside: the run is not complete
+        record.update(status="interrupted", updated=_now())
+        _write_record(folder, record)
+        raise
     seconds = time.perf_counter() - started
     record.update(status="complete", seconds=round(seconds, 3), finished=_now(), updated=_now())
     _write_record(folder, record)
@@ -828,10 +835,25 @@ def _keep_cut_recordings(folder: Path, names: list[str]) -> list[str]:
 
 
 def _combine(folder: Path, protocol: Protocol) -> pd.DataFrame:
-    """Write the run's tables in protocol order and its summary; return the summary."""
+    """Write the run's tables in protocol order and its summary; return the summary.
+
+    A session table whose footer reads (so the resume took it as whole) but whose content
+    does not, or whose columns are not those of the others, is named, with how to run that
+    session again."""
     for table in TABLES:
-        parts = [pq.read_table(session_path(folder, protocol, job, table))
-                 for job in jobs(protocol)]
+        paths = [session_path(folder, protocol, job, table) for job in jobs(protocol)]
+        parts = []
+        for path in paths:
+            try:
+                parts.append(pq.read_table(path))
+            except (OSError, pa.ArrowException) as exc:
+                _damaged_table(folder, path, f"its content cannot be read ({exc})")
+        schemas = Counter(part.schema for part in parts)
+        usual = schemas.most_common(1)[0][0]
+        for path, part in zip(paths, parts):
+            if part.schema != usual:
+                _damaged_table(folder, path, "its columns are not those of the other sessions' "
+                                             "tables")
         write_atomic(pa.concat_tables(parts), folder / f"{table}.parquet")
     problems = read_table(folder / "problems.parquet")
     summary = summarize(problems, [c.name for c in protocol.conditions])
@@ -840,6 +862,13 @@ def _combine(folder: Path, protocol: Protocol) -> pd.DataFrame:
     )
     summary.to_csv(folder / "summary.csv", index=False)
     return summary
+
+
+def _damaged_table(folder: Path, path: Path, why: str) -> typing.NoReturn:
+    name = path.name.split(".")[0]
+    raise RunFolderError(f"{path}: a damaged session table: {' '.join(why.split())}; delete "
+                         f"{path.parent / name}.*parquet to run that session again: "
+                         f"{finish_hint(folder)}")
 
 
 def _failure(protocol: Protocol, job: Job, error: BaseException) -> SessionFailure:

@@ -431,6 +431,35 @@ def test_a_resume_runs_again_a_session_whose_table_was_damaged(tmp_path, capsys)
         sweep_status(folder)
 
 
+@pytest.mark.parametrize("damage", ["content", "columns"])
+def test_a_table_damaged_inside_its_readable_footer_is_named_with_how_to_run_it_again(
+        tmp_path, capsys, damage):
+    # Its footer reads, so a resume takes it as whole; combining it failed with pyarrow's
+    # message (or a traceback: another table's columns) and left run.json "running".
+    folder = tmp_path / "run"
+    run_protocol(small_protocol(), run_dir=folder, progress=False)
+    complete = (folder / "problems.parquet").read_bytes()
+    table = folder / "sessions" / "a__001.parquet"
+    if damage == "content":
+        data = bytearray(table.read_bytes())
+        # (the first column's pages, after the magic; the footer, at the end, stays whole)
+        data[4:64] = bytes(b ^ 0xFF for b in data[4:64])
+        table.write_bytes(bytes(data))
+    else:
+        table.write_bytes((folder / "sessions" / "a__001.load.parquet").read_bytes())
+    protocol_file = folder / "protocol.toml"
+    assert main(["run", str(protocol_file), "--run-dir", str(folder), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"study: error: {table}: a damaged session table: ") and \
+        f"; delete {folder / 'sessions' / 'a__001'}.*parquet to run that session again: " \
+        in err and "Traceback" not in err, err
+    assert sweep_status(folder).status == "interrupted"
+    for path in (folder / "sessions").glob("a__001.*parquet"):
+        path.unlink()
+    assert main(["run", str(protocol_file), "--run-dir", str(folder), "--quiet"]) == 0
+    assert (folder / "problems.parquet").read_bytes() == complete
+
+
 def test_a_session_that_cannot_be_written_stops_the_sweep_with_how_to_finish(tmp_path,
                                                                               monkeypatch):
     folder = tmp_path / "run"
@@ -834,3 +863,27 @@ def test_a_shipped_recording_lands_in_a_folder_no_session_has_written_to(tmp_pat
     [rrd] = tables["files"]
     assert (folder / "sessions" / rrd).read_bytes() == tables["files"][rrd]
     assert (folder / "sessions" / "a__000.parquet").is_file()
+
+
+def test_an_interrupt_a_finalizer_swallowed_is_delivered_again(capsys):
+    # A signal handler runs inside a finalizer too (a Rerun stream collected after its
+    # session), where Python prints the KeyboardInterrupt as ignored and goes on: a SIGTERM
+    # was lost there, and the sweep ran to its end (seen as a flaky test of SIGTERM).
+    from study.backends import interrupt_on, raise_pending_interrupt
+
+    class Finalized:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(10_000):  # (the handler runs between these bytecodes)
+                pass
+
+    went_on = []
+    with pytest.raises(KeyboardInterrupt):
+        with interrupt_on(signal.SIGTERM):
+            Finalized()  # collected at once
+            went_on.append("past the finalizer")  # as Python goes on
+            raise_pending_interrupt()  # where the sweep looks, between sessions
+            went_on.append("past the sweep's check")
+    assert went_on == ["past the finalizer"]
+    assert "Exception ignored" not in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
