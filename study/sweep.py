@@ -51,8 +51,7 @@ import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from study.atomic import replace_atomically, write_bytes_atomic
-from study.backends import (Backend, BackendLost, BackendSpec, open_backend,
-                            raise_pending_interrupt)
+from study.backends import Backend, BackendLost, BackendSpec, open_backend, raise_pending_interrupt
 from study.display import missing_display
 from study.errors import (
     MapError,
