@@ -148,6 +148,10 @@ def _process_pool(workers: int) -> Iterator[Backend]:
     backend = Backend(f"process pool ({workers} workers)", pool(), slots=lambda: workers)
 
     def restart() -> None:
+        # The broken pool's workers still alive are ended first: one blocked writing a result
+        # that nobody reads any more (a whole session's tables fill the pipe) held the pool's
+        # manager thread, which Python joins at exit - the process hung there.
+        _stop_workers(backend.executor)
         backend.executor.shutdown(wait=False, cancel_futures=True)
         backend.executor = pool()
         backend.restarts += 1

@@ -388,6 +388,10 @@ def _map_digests(protocol: Protocol) -> dict[str, str]:
     return digests
 
 
+#: The packages whose version can change a session's results (a resume says when one did).
+_RESULT_PACKAGES = ("ics-study", "numpy", "numba", "simpy", "python")
+
+
 def _versions() -> dict[str, str]:
     names = ("ics-study", "numpy", "numba", "pandas", "pyarrow", "simpy", "rerun-sdk",
              "distributed")
@@ -642,6 +646,21 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
               f"what they recorded is kept in {folder / 'sessions' / CUT_FOLDER} until they "
               f"are whole", file=sys.stderr)
     first_source = record.get("source")
+    # The failures of an earlier attempt stay on record until their sessions run again (a
+    # resume stopped before them had erased them and their tracebacks).
+    waiting_names = {job_name(protocol, job) for job in todo}
+    earlier_failures = {f["session"]: f for f in record.get("failures", [])
+                        if isinstance(f, dict) and f.get("session") in waiting_names}
+    versions, started_with = _versions(), record.get("versions")
+    if isinstance(started_with, dict) and skipped and todo:
+        changed = [f"{name} {started_with.get(name)} -> {version}"
+                   for name, version in versions.items() if name in _RESULT_PACKAGES
+                   and started_with.get(name, version) != version]
+        if changed and progress:
+            print(f"{protocol.name}: this run started with other versions ({', '.join(changed)}); "
+                  f"its sessions may not all give what one version would", file=sys.stderr)
+        if changed:
+            record.setdefault("versions_before", started_with)
     record.update({
         "protocol": protocol.name,
         # (a resume from the run folder's own protocol.toml: the file the run began with)
@@ -650,8 +669,8 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
         "sessions_total": len(everything),
         "sessions_done": skipped,
         "status": "running",
-        "failures": [],
-        "versions": _versions(),
+        "failures": list(earlier_failures.values()),
+        "versions": versions,
         **{key: {**digests, **record.get(key, {})} for key, digests in current.items()},
     })
     record.setdefault("started", _now())
@@ -671,14 +690,16 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
         written_at = time.monotonic()
         try:
             for outcome in stream_sessions(protocol, todo, folder, backend, viewer):
+                earlier_failures.pop(job_name(protocol, outcome.job), None)
                 if outcome.error is not None:
                     failed[outcome.job] = _failure(protocol, outcome.job, outcome.error)
                     failures = [failed[job] for job in sorted(failed, key=_order)]
-                    record["failures"] = [_as_dict(f) for f in failures]
                     bar.set_postfix(failed=len(failures))
                 else:
                     _write_session(folder, protocol, outcome.job, outcome.tables)
                     record["sessions_done"] += 1
+                record["failures"] = [*earlier_failures.values(),
+                                      *(_as_dict(f) for f in failures)]
                 bar.update(1)
                 if time.monotonic() - written_at >= RECORD_INTERVAL_S:
                     record["updated"] = _now()

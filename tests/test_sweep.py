@@ -87,7 +87,7 @@ def test_conditions_of_an_experiment_share_their_start_cells(tmp_path):
     pd.testing.assert_frame_equal(a, b)
 
 
-def test_a_raising_session_is_reported_and_the_others_land(tmp_path, woods2):
+def test_a_raising_session_is_reported_and_the_others_land(tmp_path, woods2, monkeypatch):
     doomed = tmp_path / "doomed.txt"
     doomed.write_text("\n".join(woods2.rows))
     protocol = small_protocol(conditions=(
@@ -115,8 +115,21 @@ def test_a_raising_session_is_reported_and_the_others_land(tmp_path, woods2):
     assert "Traceback" in record["failures"][0]["traceback"]
     assert not (folder / "problems.parquet").exists()
 
-    # the map comes back: the same command finishes the sweep, running only what failed
+    # the map comes back; a resume stopped in the first session it runs keeps the failures
+    # of the others, with their tracebacks, until they run again (they were erased)
     doomed.write_text("\n".join(woods2.rows))
+    from study import sweep
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patched:
+        patched.setattr(sweep, "run_job", stopped)
+        with pytest.raises(sweep.SweepInterrupted):
+            run_protocol(protocol, run_dir=folder, progress=False)
+    record = json.loads((folder / "run.json").read_text())
+    assert [f["session"] for f in record["failures"]] == ["b__000", "b__001", "b__002"]
+    assert "Traceback" in record["failures"][2]["traceback"]
     result = run_protocol(protocol, run_dir=folder, progress=False)
     assert result.skipped == 3
     fresh = run_protocol(protocol, out=tmp_path / "fresh", progress=False).folder
@@ -887,3 +900,22 @@ def test_an_interrupt_a_finalizer_swallowed_is_delivered_again(capsys):
     assert went_on == ["past the finalizer"]
     assert "Exception ignored" not in capsys.readouterr().err
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_a_resume_with_other_package_versions_says_so_and_keeps_those_it_started_with(
+        tmp_path, capsys):
+    import numpy
+
+    folder = tmp_path / "run"
+    run_protocol(small_protocol(), run_dir=folder, progress=False)
+    for path in (folder / "sessions").glob("b__002*"):
+        path.unlink()
+    record = json.loads((folder / "run.json").read_text())
+    record["versions"]["numpy"] = "1.0.0"
+    (folder / "run.json").write_text(json.dumps(record))
+    run_protocol(small_protocol(), run_dir=folder, progress=True)
+    assert (f"small: this run started with other versions (numpy 1.0.0 -> {numpy.__version__}); "
+            f"its sessions may not all give what one version would") in capsys.readouterr().err
+    record = json.loads((folder / "run.json").read_text())
+    assert record["versions_before"]["numpy"] == "1.0.0"
+    assert record["versions"]["numpy"] == numpy.__version__
