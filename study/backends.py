@@ -165,6 +165,8 @@ def _process_pool(workers: int) -> Iterator[Backend]:
         _stop_workers(backend.executor)
         raise
     finally:
+        if getattr(backend.executor, "_broken", False):  # (as in restart: nothing to wait for)
+            _stop_workers(backend.executor)
         backend.executor.shutdown(wait=True, cancel_futures=True)
 
 
