@@ -306,35 +306,43 @@ def interrupt_on(signum: int, before: Callable[[], None] | None = None) -> Itera
         yield
         return
 
+    raised, active = [], [True]
+
     def interrupted(signum, frame):
         if before is not None:
             before()
-        _pending.add(signum)
+        raised.append(signum)
         raise KeyboardInterrupt
 
     previous_hook = sys.unraisablehook
 
     def unraisable(report) -> None:
-        # (the interrupt a finalizer swallowed is delivered again: Python's "Exception
-        # ignored" traceback for it would only bury the sweep's own message)
-        if not (report.exc_type is KeyboardInterrupt and _pending):
-            previous_hook(report)
+        # A finalizer swallowed the interrupt (Python reports it as ignored and goes on): it
+        # is kept to be raised again (raise_pending_interrupt), not printed as a traceback
+        # that would bury the sweep's own message.
+        if active[0] and raised and report.exc_type is KeyboardInterrupt:
+            _pending.add(signum)
+            return
+        previous_hook(report)
 
     signal.signal(signum, interrupted)
     sys.unraisablehook = unraisable
     try:
         yield
-    except KeyboardInterrupt:
-        _pending.discard(signum)  # (delivered)
-        raise
-    else:
-        raise_pending_interrupt()  # one swallowed on its way, and not seen since
+        # (one swallowed on its way and not raised since; after a sweep that completed, too:
+        # the stop was asked for)
+        raise_pending_interrupt()
     finally:
+        _pending.discard(signum)
         signal.signal(signum, default)
-        sys.unraisablehook = previous_hook
+        active[0] = False
+        if sys.unraisablehook is unraisable:
+            sys.unraisablehook = previous_hook
+        # (else a hook set inside - _quiet_dask's, meant for the process's exit - stays, and
+        # this one, under it, passes every report on)
 
 
-#: Signals whose KeyboardInterrupt was raised and not yet seen to arrive (see below).
+#: Signals whose KeyboardInterrupt a finalizer swallowed, not raised again yet (see below).
 _pending: set[int] = set()
 
 

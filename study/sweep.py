@@ -868,10 +868,12 @@ def _combine(folder: Path, protocol: Protocol) -> pd.DataFrame:
                 parts.append(pq.read_table(path))
             except (OSError, pa.ArrowException) as exc:
                 _damaged_table(folder, path, f"its content cannot be read ({exc})")
-        schemas = Counter(part.schema for part in parts)
-        usual = schemas.most_common(1)[0][0]
+        # (the schema most of them have, its metadata aside: a Schema's hash counts it, ==
+        # does not)
+        schemas = Counter(part.schema.remove_metadata() for part in parts)
+        usual = schemas.most_common(1)[0][0] if schemas else None
         for path, part in zip(paths, parts):
-            if part.schema != usual:
+            if not part.schema.equals(usual):
                 _damaged_table(folder, path, "its columns are not those of the other sessions' "
                                              "tables")
         write_atomic(pa.concat_tables(parts), folder / f"{table}.parquet")

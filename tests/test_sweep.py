@@ -919,3 +919,28 @@ def test_a_resume_with_other_package_versions_says_so_and_keeps_those_it_started
     record = json.loads((folder / "run.json").read_text())
     assert record["versions_before"]["numpy"] == "1.0.0"
     assert record["versions"]["numpy"] == numpy.__version__
+
+
+def test_an_interrupt_that_arrived_leaves_nothing_behind_for_the_next(tmp_path):
+    # Delivered and handled inside (as the sweep turns it into SweepInterrupted, study live
+    # into LiveInterrupted), it must not stop the next sweep of the process, nor leave its
+    # hook in place of one set inside (Dask's quieting, kept for the process's exit).
+    from study.backends import interrupt_on
+
+    with interrupt_on(signal.SIGTERM):
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(10_000):
+                pass
+        except KeyboardInterrupt:
+            pass
+    assert run_protocol(small_protocol(), out=tmp_path, progress=False).skipped == 0
+    before = sys.unraisablehook
+
+    def kept(report):
+        before(report)
+
+    with interrupt_on(signal.SIGTERM):
+        sys.unraisablehook = kept
+    assert sys.unraisablehook is kept
+    sys.unraisablehook = before
