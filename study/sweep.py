@@ -651,6 +651,10 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
     waiting_names = {job_name(protocol, job) for job in todo}
     earlier_failures = {f["session"]: f for f in record.get("failures", [])
                         if isinstance(f, dict) and f.get("session") in waiting_names}
+    # (over every attempt: each resume starts a pool of its own, counting from 0)
+    earlier_restarts = record.get("pool_restarts", 0)
+    if not isinstance(earlier_restarts, int):
+        earlier_restarts = 0
     versions, started_with = _versions(), record.get("versions")
     if isinstance(started_with, dict) and skipped and todo:
         changed = [f"{name} {started_with.get(name)} -> {version}"
@@ -707,7 +711,8 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
                     written_at = time.monotonic()
                 raise_pending_interrupt()  # (once the session that finished is written)
         except KeyboardInterrupt:
-            record.update(status="interrupted", updated=_now(), pool_restarts=backend.restarts)
+            record.update(status="interrupted", updated=_now(),
+                          pool_restarts=earlier_restarts + backend.restarts)
             _write_record(folder, record)
             raise SweepInterrupted(folder, record["sessions_done"], len(everything)) from None
         except BackendLost as exc:
@@ -732,7 +737,7 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
             raise
         finally:
             bar.close()
-        record["pool_restarts"] = backend.restarts
+        record["pool_restarts"] = earlier_restarts + backend.restarts
     if failures:
         record.update(status="failed", updated=_now())
         _write_record(folder, record)

@@ -944,3 +944,16 @@ def test_an_interrupt_that_arrived_leaves_nothing_behind_for_the_next(tmp_path):
         sys.unraisablehook = kept
     assert sys.unraisablehook is kept
     sys.unraisablehook = before
+
+
+def test_pool_restarts_count_over_every_attempt(tmp_path):
+    # Each attempt starts a pool of its own: a resume wrote its own count over the earlier.
+    folder = tmp_path / "run"
+    run_protocol(small_protocol(), run_dir=folder, progress=False)
+    for path in (folder / "sessions").glob("b__002*"):
+        path.unlink()
+    record = json.loads((folder / "run.json").read_text())
+    record["pool_restarts"] = 2  # (as if workers had died twice in the first attempt)
+    (folder / "run.json").write_text(json.dumps(record))
+    assert run_protocol(small_protocol(), run_dir=folder, workers=2, progress=False).skipped == 5
+    assert json.loads((folder / "run.json").read_text())["pool_restarts"] == 2
