@@ -447,8 +447,7 @@ def stream_sessions(protocol: Protocol, todo: list[Job], folder: Path, backend: 
                 # is restarted as broken - the deaths counted bound the retries. Any other
                 # backend's error is its own.
                 if backend.restart is None:
-                    if (why := backend.lost()) is not None:
-                        raise BackendLost(why) from None
+                    _raise_if_lost(backend)
                     raise
                 queue.appendleft(job)
                 return job
@@ -472,8 +471,7 @@ def stream_sessions(protocol: Protocol, todo: list[Job], folder: Path, backend: 
                     except Exception as exc:  # noqa: BLE001 - reported with its session
                         # (a Dask client that lost its scheduler cancels every session it
                         # held: the sweep's loss, not theirs)
-                        if (why := backend.lost()) is not None:
-                            raise BackendLost(why) from None
+                        _raise_if_lost(backend)
                         outcome = _Outcome(job, error=exc)
                     yield outcome
             if (lost or refused is not None) and backend.restart is not None:
@@ -503,6 +501,11 @@ def stream_sessions(protocol: Protocol, todo: list[Job], folder: Path, backend: 
     finally:
         for future in pending:
             future.cancel()
+
+
+def _raise_if_lost(backend: Backend) -> None:
+    if (why := backend.lost()) is not None:
+        raise BackendLost(why) from None
 
 
 def run_protocol(protocol: Protocol, *, out: Path = Path("runs"), run_dir: Path | None = None,
@@ -650,13 +653,11 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
     # resume stopped before them had erased them and their tracebacks).
     waiting_names = {job_name(protocol, job) for job in todo}
     earlier_failures = {f["session"]: f for f in record.get("failures", [])
-                        if isinstance(f, dict) and f.get("session") in waiting_names}
+                        if f["session"] in waiting_names}
     # (over every attempt: each resume starts a pool of its own, counting from 0)
     earlier_restarts = record.get("pool_restarts", 0)
-    if not isinstance(earlier_restarts, int):
-        earlier_restarts = 0
     versions, started_with = _versions(), record.get("versions")
-    if isinstance(started_with, dict) and skipped and todo:
+    if started_with is not None and skipped and todo:
         changed = [f"{name} {started_with.get(name)} -> {version}"
                    for name, version in versions.items() if name in _RESULT_PACKAGES
                    and started_with.get(name, version) != version]
@@ -711,20 +712,16 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
                     written_at = time.monotonic()
                 raise_pending_interrupt()  # (once the session that finished is written)
         except KeyboardInterrupt:
-            record.update(status="interrupted", updated=_now(),
-                          pool_restarts=earlier_restarts + backend.restarts)
-            _write_record(folder, record)
+            _record_stopped(folder, record, pool_restarts=earlier_restarts + backend.restarts)
             raise SweepInterrupted(folder, record["sessions_done"], len(everything)) from None
         except BackendLost as exc:
-            record.update(status="interrupted", updated=_now())
-            _write_record(folder, record)
+            _record_stopped(folder, record)
             raise StudyError(f"{exc}; the {record['sessions_done']} finished session(s) are "
                              f"kept in {folder}; to finish, once it runs again: "
                              f"{finish_hint(folder)}") from None
         except OSError as exc:  # the run folder's disk full or gone, say: the rest is kept
-            record.update(status="interrupted", updated=_now())
             with contextlib.suppress(OSError):
-                _write_record(folder, record)
+                _record_stopped(folder, record)
             if traceback_wanted():
                 raise
             raise RunFolderError(
@@ -732,8 +729,7 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
                 f"kept in {folder}; to finish: "
                 f"{finish_hint(folder)}") from None
         except BaseException:
-            record.update(status="interrupted", updated=_now())
-            _write_record(folder, record)
+            _record_stopped(folder, record)
             raise
         finally:
             bar.close()
@@ -751,17 +747,21 @@ def _run_into(folder: Path, protocol: Protocol, spec: BackendSpec, replayed: dic
     try:
         summary = _combine(folder, protocol)
     except KeyboardInterrupt:  # (Ctrl-C or SIGTERM while the tables are combined)
-        record.update(status="interrupted", updated=_now())
-        _write_record(folder, record)
+        _record_stopped(folder, record)
         raise SweepInterrupted(folder, record["sessions_done"], len(everything)) from None
     except RunFolderError:  # a session table damaged inside: the run is not complete
-        record.update(status="interrupted", updated=_now())
-        _write_record(folder, record)
+        _record_stopped(folder, record)
         raise
     seconds = time.perf_counter() - started
     record.update(status="complete", seconds=round(seconds, 3), finished=_now(), updated=_now())
     _write_record(folder, record)
     return RunResult(folder=folder, summary=summary, seconds=seconds, skipped=skipped)
+
+
+def _record_stopped(folder: Path, record: dict, **more) -> None:
+    """run.json says the run stopped before it was complete (a resume finishes it)."""
+    record.update(status="interrupted", updated=_now(), **more)
+    _write_record(folder, record)
 
 
 def _check_batch(protocol: Protocol) -> dict[str, tuple]:
@@ -930,7 +930,7 @@ def _now() -> str:
 #: What the keys of run.json that are read back hold (a key may be absent).
 _RECORD_KEYS = {"status": (str,), "failures": (list,), "maps": (dict,), "replayed": (dict,),
                 "resumed": (int,), "sessions_done": (int,), "updated": (str, type(None)),
-                "backend": (str, type(None))}
+                "backend": (str, type(None)), "pool_restarts": (int,), "versions": (dict,)}
 
 
 def read_record(folder: Path) -> dict:
