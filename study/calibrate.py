@@ -562,23 +562,13 @@ def _told_apart(teachers: dict[object, tuple[str, list[str]]]) -> dict[object, s
         same = [key for key in names if names[key] == name and isinstance(key, TeacherConfig)]
         if len(same) < 2:
             continue
-        settings = [_settings(key) for key in same]
+        # (nested settings as "table.key")
+        settings = [pd.json_normalize(dataclasses.asdict(key), sep=".").iloc[0].to_dict()
+                    for key in same]
         differ = [k for k in settings[0] if len({str(s.get(k)) for s in settings}) > 1][:2]
         for key, values in zip(same, settings):
             names[key] = f"{name} [{', '.join(f'{k} = {values.get(k)}' for k in differ)}]"
     return names
-
-
-def _settings(config) -> dict[str, object]:
-    """A config's settings, nested ones as ``table.key``."""
-    out = {}
-    for f in dataclasses.fields(config):
-        value = getattr(config, f.name)
-        if dataclasses.is_dataclass(value):
-            out.update({f"{f.name}.{k}": v for k, v in _settings(value).items()})
-        else:
-            out[f.name] = value
-    return out
 
 
 def _fit(samples: list[SessionSamples], sessions: int, notes: list[str],

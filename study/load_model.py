@@ -566,10 +566,8 @@ class ScheduledSession:
         """A problem without a teacher stepped on the clock, every step ``step_s`` and
         recorded (what a person watches in a live session), not in one compiled call: the
         same learning, at the clock's pace."""
-        yield from self._problem(problem, mode.name.lower(), mode, self._alone_step)
-
-    def _alone_step(self, problem: int):
-        return (yield from self._own_move())
+        yield from self._problem(problem, mode.name.lower(), mode,
+                                 lambda problem: self._own_move())
 
     def _move(self, action: int, who: str = "learner"):
         """Execute ``action`` in the world and reinforce; return (terminated, truncated)."""
