@@ -866,21 +866,22 @@ def _combine(folder: Path, protocol: Protocol) -> pd.DataFrame:
     does not, or whose columns are not those of the others, is named, with how to run that
     session again."""
     for table in TABLES:
-        paths = [session_path(folder, protocol, job, table) for job in jobs(protocol)]
+        named = {session_path(folder, protocol, job, table): job_name(protocol, job)
+                 for job in jobs(protocol)}
         parts = []
-        for path in paths:
+        for path, name in named.items():
             try:
                 parts.append(pq.read_table(path))
             except (OSError, pa.ArrowException) as exc:
-                _damaged_table(folder, path, f"its content cannot be read ({exc})")
+                _damaged_table(folder, path, name, f"its content cannot be read ({exc})")
         # (the schema most of them have, its metadata aside: a Schema's hash counts it, ==
         # does not)
         schemas = Counter(part.schema.remove_metadata() for part in parts)
         usual = schemas.most_common(1)[0][0] if schemas else None
-        for path, part in zip(paths, parts):
+        for (path, name), part in zip(named.items(), parts):
             if not part.schema.equals(usual):
-                _damaged_table(folder, path, "its columns are not those of the other sessions' "
-                                             "tables")
+                _damaged_table(folder, path, name, "its columns are not those of the other "
+                                                   "sessions' tables")
         write_atomic(pa.concat_tables(parts), folder / f"{table}.parquet")
     problems = read_table(folder / "problems.parquet")
     summary = summarize(problems, [c.name for c in protocol.conditions])
@@ -891,8 +892,9 @@ def _combine(folder: Path, protocol: Protocol) -> pd.DataFrame:
     return summary
 
 
-def _damaged_table(folder: Path, path: Path, why: str) -> typing.NoReturn:
-    name = path.name.split(".")[0]
+def _damaged_table(folder: Path, path: Path, name: str, why: str) -> typing.NoReturn:
+    """Refuse session ``name``'s damaged table at ``path``, saying how to run it again (its
+    name, not the file's up to a dot: a condition's name may hold one)."""
     raise RunFolderError(f"{path}: a damaged session table: {' '.join(why.split())}; delete "
                          f"{path.parent / name}.*parquet to run that session again: "
                          f"{finish_hint(folder)}")

@@ -449,25 +449,27 @@ def test_a_table_damaged_inside_its_readable_footer_is_named_with_how_to_run_it_
         tmp_path, capsys, damage):
     # Its footer reads, so a resume takes it as whole; combining it failed with pyarrow's
     # message (or a traceback: another table's columns) and left run.json "running".
+    # (a condition's name may hold a dot: the tables to delete are named by the session)
+    dotted = small_protocol(conditions=(Condition(name="a.1"), Condition(name="b")))
     folder = tmp_path / "run"
-    run_protocol(small_protocol(), run_dir=folder, progress=False)
+    run_protocol(dotted, run_dir=folder, progress=False)
     complete = (folder / "problems.parquet").read_bytes()
-    table = folder / "sessions" / "a__001.parquet"
+    table = folder / "sessions" / "a.1__001.parquet"
     if damage == "content":
         data = bytearray(table.read_bytes())
         # (the first column's pages, after the magic; the footer, at the end, stays whole)
         data[4:64] = bytes(b ^ 0xFF for b in data[4:64])
         table.write_bytes(bytes(data))
     else:
-        table.write_bytes((folder / "sessions" / "a__001.load.parquet").read_bytes())
+        table.write_bytes((folder / "sessions" / "a.1__001.load.parquet").read_bytes())
     protocol_file = folder / "protocol.toml"
     assert main(["run", str(protocol_file), "--run-dir", str(folder), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"study: error: {table}: a damaged session table: ") and \
-        f"; delete {folder / 'sessions' / 'a__001'}.*parquet to run that session again: " \
+        f"; delete {folder / 'sessions' / 'a.1__001'}.*parquet to run that session again: " \
         in err and "Traceback" not in err, err
     assert sweep_status(folder).status == "interrupted"
-    for path in (folder / "sessions").glob("a__001.*parquet"):
+    for path in (folder / "sessions").glob("a.1__001.*parquet"):
         path.unlink()
     assert main(["run", str(protocol_file), "--run-dir", str(folder), "--quiet"]) == 0
     assert (folder / "problems.parquet").read_bytes() == complete
