@@ -64,6 +64,34 @@ _TAUGHT, _DESCENDED = Origin.TAUGHT, Origin.DESCENDED
 _ALTERNATION = ((Mode.EXPLORE, "explore"), (Mode.EXPLOIT, "exploit"))
 
 
+class BatchEnvironment(simpy.Environment):
+    """The clock of batch runs: a ``simpy.Environment`` on which a process may let a wait pass
+    at once when nothing else is due before it ends (:meth:`advance`).
+
+    A session's own steps are most of its events, and in a batch run most of them have nothing
+    else due meanwhile: the robot then goes on without a ``Timeout``, its two heap operations
+    and its generator's trip through the event loop. What runs, and at what simulated time,
+    is what the same processes do on a plain ``simpy.Environment`` (tested, event table for
+    event table). Live sessions keep their real-time environment, whose waits take wall time.
+    """
+
+    def advance(self, delay: float) -> bool:
+        """Move the clock on by ``delay`` now if no scheduled event falls at or before the
+        end; return whether it did (if not, the caller waits for a timeout as usual).
+
+        Strictly before: an event already scheduled at the very end would come before a timeout
+        made now, so then the caller waits. Only for a process resumed by an event with no
+        callbacks after its own - a timeout it made, an interrupt, a condition (SimPy schedules
+        a condition's firing as an event of its own) - since callbacks still to run in the
+        event being processed would otherwise run after the jump.
+        """
+        end = self._now + delay
+        if self.peek() > end:
+            self._now = end
+            return True
+        return False
+
+
 @dataclass(frozen=True, kw_only=True, slots=True)
 class ClockConfig:
     """The session clock: how long things take, in simulated seconds."""
@@ -199,6 +227,8 @@ class ScheduledSession:
         if teaching.timing is not Timing.NONE and teacher is None:
             raise ValueError(f"timing '{teaching.timing.value}' needs a teacher")
         self.env = env
+        #: whether waits with nothing else due may pass at once (BatchEnvironment.advance)
+        self._jumps = isinstance(env, BatchEnvironment)
         self.world = world
         self.learner = learner
         self.teacher = teacher
@@ -431,6 +461,8 @@ class ScheduledSession:
         With ``takeover`` the wait ends at the intervention (the teacher takes the step over);
         returns whether it did.
         """
+        if self._jumps and self.env.advance(delay):
+            return False  # nothing was due meanwhile, so no intervention either
         end = self.env.now + delay
         while True:
             try:
@@ -818,20 +850,21 @@ class ScheduledSession:
         # the robot covers the same match set only once the move turns out to be its own.
         self.learner.sense(self.world.observation, cover=False)
         action = self.learner.decide()
-        # The hot path of anytime teaching: one plain timeout (no _wait generator).
-        try:
-            yield self.env.timeout(self.clock.step_s)
-        except simpy.Interrupt as interrupt:
-            self.pending = interrupt.cause  # the teacher takes this step over
-        else:
-            self.learner.cover()
-            if self.live:  # (the time of the last own move: only live interventions read it)
-                self._last_move_s = self.env.now
-            terminated, truncated = self._move(action)
-            if not (terminated or truncated):  # a move that ended its problem is not judged
-                self._watch_move(cell, action)
-            return terminated, truncated
-        return (yield from self._take_over(problem))
+        # The hot path of anytime teaching: the step passes at once when nothing is due
+        # meanwhile, or is one plain timeout (no _wait generator).
+        if not (self._jumps and self.env.advance(self.clock.step_s)):
+            try:
+                yield self.env.timeout(self.clock.step_s)
+            except simpy.Interrupt as interrupt:
+                self.pending = interrupt.cause  # the teacher takes this step over
+                return (yield from self._take_over(problem))
+        self.learner.cover()
+        if self.live:  # (the time of the last own move: only live interventions read it)
+            self._last_move_s = self.env.now
+        terminated, truncated = self._move(action)
+        if not (terminated or truncated):  # a move that ended its problem is not judged
+            self._watch_move(cell, action)
+        return terminated, truncated
 
     def _take_over(self, problem: int):
         """An intervention acts on the state it finds: the robot's current, sensed cell."""

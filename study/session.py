@@ -21,7 +21,13 @@ import simpy
 import simpy.rt
 
 from study.ics import XCS, Mode
-from study.load_model import LOAD_EVENT_COLUMNS, ProblemRecord, ScheduledSession, load_metrics
+from study.load_model import (
+    LOAD_EVENT_COLUMNS,
+    BatchEnvironment,
+    ProblemRecord,
+    ScheduledSession,
+    load_metrics,
+)
 from study.protocol import Condition
 from study.recording import JOURNAL_SUFFIX, Detail, JournalSink, Recorder, TableSink
 from study.seeding import session_seeds
@@ -148,7 +154,8 @@ def build_session(condition: Condition, experiment: int, *, run_seed: int, probl
                   env: simpy.Environment | None = None, world: Woods | None = None,
                   learner: XCS | None = None, teacher=None,
                   plan: RecordingPlan | None = None) -> BuiltSession:
-    """Everything of a session, from its seeds, on ``env`` (default: a ``simpy.Environment``).
+    """Everything of a session, from its seeds, on ``env`` (default: a
+    :class:`~study.load_model.BatchEnvironment`).
 
     ``world``, ``learner`` and ``teacher`` replace the ones the seeds and the condition would
     build (hand-made scenarios; the live person's joystick teacher); ``plan`` says what to
@@ -166,7 +173,7 @@ def build_session(condition: Condition, experiment: int, *, run_seed: int, probl
     elif teacher is None:
         teacher = make_teacher(condition.teaching.teacher, world.tables,
                                seeds.generator("teacher"), seeds.generator("attention"))
-    env = env if env is not None else simpy.Environment()
+    env = env if env is not None else BatchEnvironment()
     live = isinstance(env, simpy.rt.RealtimeEnvironment)
     plan = plan or RecordingPlan()
     name = session_name(condition.name, experiment)

@@ -14,7 +14,14 @@ import simpy
 import simpy.rt
 
 from study.ics import XCS, XCSConfig
-from study.load_model import ClockConfig, LoadConfig, LoadMetrics, TeacherState, load_metrics
+from study.load_model import (
+    BatchEnvironment,
+    ClockConfig,
+    LoadConfig,
+    LoadMetrics,
+    TeacherState,
+    load_metrics,
+)
 from study.protocol import Condition, WorldConfig
 from study.session import RecordingPlan, build_session, run_session
 from study.teachers import DwellModel, HumanFactors, ReactionModel
@@ -318,6 +325,53 @@ def test_the_same_seed_gives_the_same_timeline():
     pd.testing.assert_frame_equal(first.events.to_pandas(), again.events.to_pandas())
     pd.testing.assert_frame_equal(first.problems, again.problems)
     assert states(first) != states(other)
+
+
+class _Counting:
+    """An environment that counts the events it processes."""
+
+    processed = 0
+
+    def step(self) -> None:
+        self.processed += 1
+        super().step()
+
+
+class _CountingPlain(_Counting, simpy.Environment):
+    pass
+
+
+class _CountingBatch(_Counting, BatchEnvironment):
+    pass
+
+
+@pytest.mark.parametrize("teaching", [
+    {"timing": Timing.NONE},
+    {"timing": Timing.PRE, "trials": 6},
+    {"timing": Timing.PASSIVE, "budget": 40, "trigger": Trigger.EITHER, "patience_s": 2.0},
+    {"timing": Timing.PASSIVE, "budget": 40, "trigger": Trigger.LOW_CONFIDENCE, "patience_s": 2.0,
+     "cue": CueKind.AUDIBLE},
+    {"timing": Timing.ANYTIME, "budget": 60},
+], ids=["none", "pre", "passive", "passive-audible", "anytime"])
+def test_waits_passed_at_once_on_the_batch_clock_change_nothing(teaching):
+    """The batch clock lets a wait with nothing due meanwhile pass without an event: every
+    event, time and load is that of the same session on a plain SimPy clock."""
+    # a distractible person, whose time runs out mid-run, so that attention changes, lapses,
+    # misses, late reactions and the teacher's leaving all happen among the robot's steps
+    human = HumanFactors(watch_mean_s=25.0, away_mean_s=15.0, lapse_rate=0.2,
+                         vigilance_drop=0.3)
+    cond = dataclasses.replace(condition("woods2", human, **teaching),
+                               clock=ClockConfig(step_s=1.0, reset_s=2.0, available_s=400.0))
+    plain, batch = _CountingPlain(), _CountingBatch()
+    results = [build_session(cond, 2, run_seed=4, problems=150, env=env,
+                             plan=RecordingPlan(detail="full")).run() for env in (plain, batch)]
+    on_plain, on_batch = results
+    pd.testing.assert_frame_equal(on_plain.events.to_pandas(), on_batch.events.to_pandas())
+    pd.testing.assert_frame_equal(on_plain.problems, on_batch.problems)
+    assert on_plain.load == on_batch.load
+    assert on_batch.load["session_end_s"] > 400.0  # the learner went on after the teacher
+    # the waits did pass at once: fewer events processed for the same session
+    assert batch.processed < plain.processed
 
 
 def test_the_load_table_is_re_derived_from_the_written_event_table(tmp_path):
