@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import heapq
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -84,12 +85,22 @@ class BatchEnvironment(simpy.Environment):
         callbacks after its own - a timeout it made, an interrupt, a condition (SimPy schedules
         a condition's firing as an event of its own) - since callbacks still to run in the
         event being processed would otherwise run after the jump.
+
+        A timeout that nobody waits for any more - the step an interrupt broke off, the
+        patience of a request answered - is no reason to wait: processing it would run no
+        callback. Such timeouts due by the end are taken off the queue and marked processed
+        (by the end they are in the past).
         """
         end = self._now + delay
-        if self.peek() > end:
-            self._now = end
-            return True
-        return False
+        queue = self._queue
+        while queue and queue[0][0] <= end:
+            event = queue[0][3]
+            if type(event) is not simpy.Timeout or event.callbacks:
+                return False
+            heapq.heappop(queue)
+            event.callbacks = None
+        self._now = end
+        return True
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
