@@ -1,6 +1,7 @@
 """The teacher load model: the robot, the teacher and the requests between them on one clock.
 
-A session runs on a SimPy environment - ``simpy.Environment`` in batch runs,
+A session runs on a SimPy environment - :class:`BatchEnvironment` (a ``simpy.Environment``
+on which a wait with nothing due meanwhile passes at once) in batch runs,
 ``simpy.rt.RealtimeEnvironment`` with a person - and the same processes run on both:
 
 * the **robot** takes a step every ``step_s`` seconds and asks the timing policy who acts; a
