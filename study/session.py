@@ -139,9 +139,10 @@ class BuiltSession:
         self.recorder.flush(force=True)
         events = self.sink.table()
         # (only the columns the load is computed from, and not the step rows, most of a full
-        # session's table, which it does not read)
-        interactions = events.select(list(LOAD_EVENT_COLUMNS)).filter(
-            pc.not_equal(events.column("kind"), "step"))
+        # session's table, which it does not read; only a full recording has any)
+        interactions = events.select(list(LOAD_EVENT_COLUMNS))
+        if self.recorder.full:
+            interactions = interactions.filter(pc.not_equal(events.column("kind"), "step"))
         load = load_metrics(interactions,
                             available_s=self.condition.clock.available_s, session_end=env.now,
                             weights=self.condition.load).as_dict()

@@ -98,6 +98,17 @@ def test_every_step_and_interaction_is_an_event(recorded):
     assert (ordered == np.arange(len(ordered))).all()  # one event per sequence number
 
 
+def test_events_are_put_in_order_only_when_they_are_not():
+    ordered = pa.table({"seq": [0, 1, 5, 9], "kind": ["a", "b", "c", "d"]})
+    assert in_order(ordered) is ordered  # (no copy of a table already in order)
+    shuffled = pa.table({"seq": [5, 0, 9, 1], "kind": ["c", "a", "d", "b"]})
+    assert in_order(shuffled).to_pydict() == ordered.to_pydict()
+    tied = pa.table({"seq": [0, 0], "kind": ["a", "b"]})  # (not strictly increasing: sorted)
+    assert in_order(tied).column("seq").to_pylist() == [0, 0]
+    empty = ordered.slice(0, 0)
+    assert in_order(empty).num_rows == 0
+
+
 def test_the_rrd_holds_the_same_events_as_the_table(recorded):
     result, folder = recorded
     summary = read_rrd(folder / "anytime__000.rrd")

@@ -156,7 +156,12 @@ def check_columns(path: Path, columns, needed: tuple[str, ...], purpose: str) ->
 
 
 def in_order(table: pa.Table) -> pa.Table:
-    """The events in the order they happened (by ``seq``)."""
+    """The events in the order they happened (by ``seq``): the table itself when it is in
+    that order already, as a recording without compiled steps is (a sort copies every
+    column)."""
+    seq = table.column("seq").to_numpy()
+    if seq.size < 2 or bool((seq[1:] > seq[:-1]).all()):
+        return table
     return table.sort_by("seq")
 
 
