@@ -68,16 +68,19 @@ _ALTERNATION = ((Mode.EXPLORE, "explore"), (Mode.EXPLOIT, "exploit"))
 
 class BatchEnvironment(simpy.Environment):
     """The clock of batch runs: a ``simpy.Environment`` on which a process may let a wait pass
-    at once when nothing else is due before it ends (:meth:`advance`).
+    at once when nothing else is due before it ends (:meth:`jump`).
 
     A session's own steps are most of its events, and in a batch run most of them have nothing
     else due meanwhile: the robot then goes on without a ``Timeout``, its two heap operations
     and its generator's trip through the event loop. What runs, and at what simulated time,
     is what the same processes do on a plain ``simpy.Environment`` (tested, event table for
-    event table). Live sessions keep their real-time environment, whose waits take wall time.
+    event table) when the session is run to an event or a time (``run(until=...)``, whose stop
+    is an event a jump does not pass). Stepping by hand is not the same: one ``step()`` may
+    now hold many waits. Live sessions keep their real-time environment, whose waits take wall
+    time.
     """
 
-    def advance(self, delay: float) -> bool:
+    def jump(self, delay: float) -> bool:
         """Move the clock on by ``delay`` now if no scheduled event falls at or before the
         end; return whether it did (if not, the caller waits for a timeout as usual).
 
@@ -89,17 +92,23 @@ class BatchEnvironment(simpy.Environment):
 
         A timeout that nobody waits for any more - the step an interrupt broke off, the
         patience of a request answered - is no reason to wait: processing it would run no
-        callback. Such timeouts due by the end are taken off the queue and marked processed
-        (by the end they are in the past).
+        callback. When the jump is made, such timeouts due by its end are taken off the queue
+        and marked processed (they are in the past then); when it is not, they stay queued.
         """
+        if delay < 0:
+            raise ValueError(f"negative delay {delay}")
         end = self._now + delay
         queue = self._queue
+        passed = []  # the entries of dead timeouts due by the end, taken off the queue
         while queue and queue[0][0] <= end:
             event = queue[0][3]
             if type(event) is not simpy.Timeout or event.callbacks:
+                for entry in passed:  # (a live event comes first: no jump, queue as it was)
+                    heapq.heappush(queue, entry)
                 return False
-            heapq.heappop(queue)
-            event.callbacks = None
+            passed.append(heapq.heappop(queue))
+        for entry in passed:
+            entry[3].callbacks = None
         self._now = end
         return True
 
@@ -239,7 +248,7 @@ class ScheduledSession:
         if teaching.timing is not Timing.NONE and teacher is None:
             raise ValueError(f"timing '{teaching.timing.value}' needs a teacher")
         self.env = env
-        #: whether waits with nothing else due may pass at once (BatchEnvironment.advance)
+        #: whether waits with nothing else due may pass at once (BatchEnvironment.jump)
         self._jumps = isinstance(env, BatchEnvironment)
         self.world = world
         self.learner = learner
@@ -473,7 +482,7 @@ class ScheduledSession:
         With ``takeover`` the wait ends at the intervention (the teacher takes the step over);
         returns whether it did.
         """
-        if self._jumps and self.env.advance(delay):
+        if self._jumps and self.env.jump(delay):
             return False  # nothing was due meanwhile, so no intervention either
         end = self.env.now + delay
         while True:
@@ -864,11 +873,13 @@ class ScheduledSession:
         action = self.learner.decide()
         # The hot path of anytime teaching: the step passes at once when nothing is due
         # meanwhile, or is one plain timeout (no _wait generator).
-        if not (self._jumps and self.env.advance(self.clock.step_s)):
+        if not (self._jumps and self.env.jump(self.clock.step_s)):
             try:
                 yield self.env.timeout(self.clock.step_s)
             except simpy.Interrupt as interrupt:
+                # No yield in here (as in _wait): the take-over comes after the handler.
                 self.pending = interrupt.cause  # the teacher takes this step over
+            if self.pending is not None:
                 return (yield from self._take_over(problem))
         self.learner.cover()
         if self.live:  # (the time of the last own move: only live interventions read it)

@@ -178,7 +178,8 @@ def test_the_taught_counter_never_counts_a_problem_twice():
     kind = "oracle"
     """
     condition = protocol(pre, reset_s=2.0).conditions[0]
-    built = build_session(condition, 0, run_seed=1, problems=2,
+    # (on a plain clock, as a window steps it: the batch clock's step may hold many waits)
+    built = build_session(condition, 0, run_seed=1, problems=2, env=simpy.Environment(),
                           plan=RecordingPlan(detail="full"))
     scheduler = built.scheduler
     robot = scheduler.start()
@@ -188,7 +189,7 @@ def test_the_taught_counter_never_counts_a_problem_twice():
         events = logged(built)
         assert scheduler.taught == (events["kind"] == "taught").sum()
         checked["resetting" if scheduler._resetting else "stepping"] += 1
-    assert scheduler.taught > 0 and checked["resetting"] > 0
+    assert scheduler.taught > 0 and checked["resetting"] > 0 and checked["stepping"] > 10
 
 
 # --- whole sessions in the window ------------------------------------------------------

@@ -3,7 +3,10 @@ and the same processes on the real-time clock."""
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import math
+import sys
 import time
 
 import numpy as np
@@ -327,8 +330,8 @@ def test_the_same_seed_gives_the_same_timeline():
     assert states(first) != states(other)
 
 
-class _Counting:
-    """An environment that counts the events it processes."""
+class _CountingPlain(simpy.Environment):
+    """A plain clock that counts the events it processes."""
 
     processed = 0
 
@@ -337,27 +340,44 @@ class _Counting:
         super().step()
 
 
-class _CountingPlain(_Counting, simpy.Environment):
-    pass
+class _CountingBatch(BatchEnvironment):
+    """The batch clock, counting the events it processes and the jumps made, by the name of
+    the scheduler's function that asked for them."""
+
+    processed = 0
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.jumps: collections.Counter[str] = collections.Counter()
+
+    def step(self) -> None:
+        self.processed += 1
+        super().step()
+
+    def jump(self, delay: float) -> bool:
+        jumped = super().jump(delay)
+        if jumped:
+            self.jumps[sys._getframe(1).f_code.co_name] += 1
+        return jumped
 
 
-class _CountingBatch(_Counting, BatchEnvironment):
-    pass
-
-
-@pytest.mark.parametrize("teaching", [
-    {"timing": Timing.NONE},
-    {"timing": Timing.PRE, "trials": 6},
-    {"timing": Timing.PASSIVE, "budget": 40, "trigger": Trigger.EITHER, "patience_s": 2.0},
-    {"timing": Timing.PASSIVE, "budget": 40, "trigger": Trigger.LOW_CONFIDENCE, "patience_s": 2.0,
-     "cue": CueKind.AUDIBLE},
-    {"timing": Timing.ANYTIME, "budget": 60},
-], ids=["none", "pre", "passive", "passive-audible", "anytime"])
-def test_waits_passed_at_once_on_the_batch_clock_change_nothing(teaching):
+@pytest.mark.parametrize(("teaching", "gone", "jumps_in"), [
+    ({"timing": Timing.NONE}, None, {"_wait"}),
+    ({"timing": Timing.PRE, "trials": 6}, "trials", {"_wait"}),
+    ({"timing": Timing.PRE, "trials": 300}, "time", {"_wait"}),
+    ({"timing": Timing.PASSIVE, "budget": 40, "trigger": Trigger.EITHER, "patience_s": 2.0},
+     "budget", {"_wait"}),
+    ({"timing": Timing.PASSIVE, "budget": 1000, "trigger": Trigger.LOW_CONFIDENCE,
+      "patience_s": 2.0, "cue": CueKind.AUDIBLE}, "time", {"_wait"}),
+    ({"timing": Timing.ANYTIME, "budget": 60}, "budget", {"_wait", "_anytime_step"}),
+    ({"timing": Timing.ANYTIME, "budget": 1000}, "time", {"_wait", "_anytime_step"}),
+], ids=["none", "pre", "pre-out-of-time", "passive", "passive-audible-out-of-time", "anytime",
+        "anytime-out-of-time"])
+def test_waits_passed_at_once_on_the_batch_clock_change_nothing(teaching, gone, jumps_in):
     """The batch clock lets a wait with nothing due meanwhile pass without an event: every
     event, time and load is that of the same session on a plain SimPy clock."""
-    # a distractible person, whose time runs out mid-run, so that attention changes, lapses,
-    # misses, late reactions and the teacher's leaving all happen among the robot's steps
+    # a distractible person, so that attention changes, lapses, misses and late reactions
+    # happen among the robot's steps; the teacher leaves as `gone` says
     human = HumanFactors(watch_mean_s=25.0, away_mean_s=15.0, lapse_rate=0.2,
                          vigilance_drop=0.3)
     cond = dataclasses.replace(condition("woods2", human, **teaching),
@@ -369,9 +389,53 @@ def test_waits_passed_at_once_on_the_batch_clock_change_nothing(teaching):
     pd.testing.assert_frame_equal(on_plain.events.to_pandas(), on_batch.events.to_pandas())
     pd.testing.assert_frame_equal(on_plain.problems, on_batch.problems)
     assert on_plain.load == on_batch.load
+    events = on_batch.events.to_pandas()
+    assert events.loc[events["kind"] == "teacher_gone", "detail"].tolist() == (
+        [gone] if gone else [])
     assert on_batch.load["session_end_s"] > 400.0  # the learner went on after the teacher
-    # the waits did pass at once: fewer events processed for the same session
-    assert batch.processed < plain.processed
+    # the waits did pass at once, where the timing waits: fewer events for the same session
+    assert set(batch.jumps) == jumps_in and batch.processed < plain.processed
+
+
+def _resumes_at(env: simpy.Environment, event: simpy.Event) -> list[float]:
+    """The times at which a process started now, which takes up ``event`` at t = 1, resumes."""
+    resumed: list[float] = []
+
+    def waiter():
+        yield env.timeout(1.0)
+        yield event
+        resumed.append(env.now)
+
+    env.process(waiter())
+    return resumed
+
+
+def test_a_refused_jump_leaves_the_queue_as_it_was():
+    times = []
+    for env in (simpy.Environment(), BatchEnvironment()):
+        held = env.timeout(2.0)  # nobody waits for it now; a process takes it up at t = 1
+        live = env.timeout(5.0)
+        live.callbacks.append(lambda event: None)
+        if isinstance(env, BatchEnvironment):
+            assert not env.jump(10.0)  # (the live timeout is due first)
+            assert not held.processed and env.peek() == 2.0
+        times.append(_resumes_at(env, held))
+        env.run()
+    assert times == [[2.0], [2.0]]
+
+
+def test_a_jump_passes_timeouts_nobody_waits_for_but_no_other_event():
+    env = BatchEnvironment()
+    dead = env.timeout(2.0)
+    assert env.jump(3.0) and env.now == 3.0 and dead.processed and env.peek() == math.inf
+    # a failed event stops a plain clock with its error when it comes: a jump must not pass it
+    failed = env.event()
+    failed.fail(RuntimeError("the robot broke down"))
+    assert not env.jump(1.0) and env.now == 3.0
+    with pytest.raises(RuntimeError, match="broke down"):
+        env.run()
+    with pytest.raises(ValueError, match="negative delay"):
+        env.jump(-1.0)
 
 
 def test_the_load_table_is_re_derived_from_the_written_event_table(tmp_path):
