@@ -330,8 +330,8 @@ def test_the_same_seed_gives_the_same_timeline():
     assert states(first) != states(other)
 
 
-class _CountingPlain(simpy.Environment):
-    """A plain clock that counts the events it processes."""
+class _Counting:
+    """A clock that counts the events it processes."""
 
     processed = 0
 
@@ -340,19 +340,17 @@ class _CountingPlain(simpy.Environment):
         super().step()
 
 
-class _CountingBatch(BatchEnvironment):
-    """The batch clock, counting the events it processes and the jumps made, by the name of
-    the scheduler's function that asked for them."""
+class _CountingPlain(_Counting, simpy.Environment):
+    pass
 
-    processed = 0
+
+class _CountingBatch(_Counting, BatchEnvironment):
+    """The batch clock, also counting the jumps made, by the name of the scheduler's function
+    that asked for them."""
 
     def __init__(self) -> None:
         super().__init__()
         self.jumps: collections.Counter[str] = collections.Counter()
-
-    def step(self) -> None:
-        self.processed += 1
-        super().step()
 
     def jump(self, delay: float) -> bool:
         jumped = super().jump(delay)
@@ -417,7 +415,7 @@ def test_a_refused_jump_leaves_the_queue_as_it_was():
         live = env.timeout(5.0)
         live.callbacks.append(lambda event: None)
         if isinstance(env, BatchEnvironment):
-            assert not env.jump(10.0)  # (the live timeout is due first)
+            assert not env.jump(10.0)  # (a live timeout is due by its end)
             assert not held.processed and env.peek() == 2.0
         times.append(_resumes_at(env, held))
         env.run()
