@@ -633,6 +633,9 @@ _FIELD = {"mu": "rt_median_s", "sigma": "rt_log_sd", "lapse": "lapse_rate",
           "drop": "vigilance_drop", "extra": "audible_extra_s"}
 _BOUNDS = {"mu": (math.log(1e-3), math.log(1e3)), "sigma": (1e-3, 5.0), "lapse": (0.0, 0.999),
            "drop": (0.0, 1.0), "extra": (0.0, math.inf)}
+#: how far above its estimate a likelihood-ratio interval looks for the end of a parameter
+#: unbounded above (the audible extra), and where one that got there counts as spanning all
+_UNBOUNDED_REACH_S = 60.0
 
 
 @dataclass
@@ -758,11 +761,11 @@ class _ReactionModel:
 
     def fit(self) -> _ReactionFit:
         """The maximum-likelihood fit, with approximate 95% intervals (observed information)."""
+        bounds = self._bounds()
         if self.free == ("mu", "sigma"):  # whole reactions only: the closed form
             logs = np.log(self.reactions)
             theta = np.array([logs.mean(), max(logs.std(ddof=0), _BOUNDS["sigma"][0])])
         else:
-            bounds = self._bounds()
             theta = self._start()
             for _ in range(2):  # a restart from the first optimum polishes a flat valley
                 found = optimize.minimize(self._objective, theta, method="L-BFGS-B",
@@ -772,21 +775,20 @@ class _ReactionModel:
         # At a bound (no lapse seen, say) the likelihood's slope is not zero there and the Wald
         # interval does not hold (0 misses in 41 gave 0-0.306): a likelihood-ratio interval
         # instead, for each parameter whose Wald interval reaches a bound.
-        bounds = self._bounds()
         profiled = set()
         for i, name in enumerate(self.free):
             low, high = intervals[name]
             if math.isnan(low) or not (low <= bounds[i][0] or high >= bounds[i][1]):
                 continue
-            intervals[name] = self._profile_interval(theta, i)
+            intervals[name] = self._profile_interval(theta, i, bounds)
             profiled.add(name)
         return _ReactionFit(self.unpack(theta), intervals, frozenset(profiled))
 
-    def _profile_interval(self, theta: np.ndarray, i: int) -> tuple[float, float]:
+    def _profile_interval(self, theta: np.ndarray, i: int,
+                          bounds: list[tuple[float, float]]) -> tuple[float, float]:
         """The 95% likelihood-ratio interval of parameter ``i``: where the log-likelihood,
         maximised over the others, is within chi2(1, 0.95) / 2 of its maximum (clipped at the
-        parameter's bounds)."""
-        bounds = self._bounds()
+        parameter's ``bounds``)."""
         best = self._objective(theta)
         others = [j for j in range(len(theta)) if j != i]
         threshold = stats.chi2.ppf(0.95, 1) / 2
@@ -805,7 +807,7 @@ class _ReactionModel:
         limits = []
         for end in bounds[i]:
             if not math.isfinite(end):  # (the audible extra: as far as the answers allow)
-                end = theta[i] + 60.0
+                end = theta[i] + _UNBOUNDED_REACH_S
             if end == theta[i] or excess(end) <= 0:
                 limits.append(float(np.clip(end, *bounds[i])))
             else:
@@ -911,7 +913,7 @@ class _ReactionFit:
         # (a likelihood-ratio interval over all the values allowed: nothing was learnt)
         everything = [_FIELD[name] for name, bound in zip(model.free, model._bounds())
                       if name in self.profiled and ci[name][0] <= bound[0]
-                      and ci[name][1] >= min(bound[1], v[name] + 60.0)]
+                      and ci[name][1] >= min(bound[1], v[name] + _UNBOUNDED_REACH_S)]
         if everything:
             warnings.append(f"the data hardly tell {', '.join(everything)} (its 95% interval "
                             f"spans every value allowed); record more, or longer, sessions")
