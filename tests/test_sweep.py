@@ -904,17 +904,24 @@ def test_an_interrupt_a_finalizer_swallowed_is_delivered_again(capsys):
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
 
 
-def test_a_resume_with_other_package_versions_says_so_and_keeps_those_it_started_with(
-        tmp_path, capsys):
-    import numpy
-
+def _a_run_to_finish(tmp_path: Path, edit) -> Path:
+    """A run of :func:`small_protocol` with session b__002 taken out (a resume runs it), its
+    run.json changed by ``edit`` (given the record as a dict); returns the run folder."""
     folder = tmp_path / "run"
     run_protocol(small_protocol(), run_dir=folder, progress=False)
     for path in (folder / "sessions").glob("b__002*"):
         path.unlink()
     record = json.loads((folder / "run.json").read_text())
-    record["versions"]["numpy"] = "1.0.0"
+    edit(record)
     (folder / "run.json").write_text(json.dumps(record))
+    return folder
+
+
+def test_a_resume_with_other_package_versions_says_so_and_keeps_those_it_started_with(
+        tmp_path, capsys):
+    import numpy
+
+    folder = _a_run_to_finish(tmp_path, lambda record: record["versions"].update(numpy="1.0.0"))
     run_protocol(small_protocol(), run_dir=folder, progress=True)
     assert (f"small: this run started with other versions (numpy 1.0.0 -> {numpy.__version__}); "
             f"its sessions may not all give what one version would") in capsys.readouterr().err
@@ -950,12 +957,7 @@ def test_an_interrupt_that_arrived_leaves_nothing_behind_for_the_next(tmp_path):
 
 def test_pool_restarts_count_over_every_attempt(tmp_path):
     # Each attempt starts a pool of its own: a resume wrote its own count over the earlier.
-    folder = tmp_path / "run"
-    run_protocol(small_protocol(), run_dir=folder, progress=False)
-    for path in (folder / "sessions").glob("b__002*"):
-        path.unlink()
-    record = json.loads((folder / "run.json").read_text())
-    record["pool_restarts"] = 2  # (as if workers had died twice in the first attempt)
-    (folder / "run.json").write_text(json.dumps(record))
+    # (as if workers had died twice in the first attempt)
+    folder = _a_run_to_finish(tmp_path, lambda record: record.update(pool_restarts=2))
     assert run_protocol(small_protocol(), run_dir=folder, workers=2, progress=False).skipped == 5
     assert json.loads((folder / "run.json").read_text())["pool_restarts"] == 2
