@@ -99,18 +99,55 @@ class BatchEnvironment(simpy.Environment):
             raise ValueError(f"negative delay {delay}")
         end = self._now + delay
         queue = self._queue
-        passed = []  # the entries of dead timeouts due by the end, taken off the queue
+        if queue and queue[0][0] <= end:  # (most jumps have nothing due: no scan for them)
+            passed, live = self._pass_dead(end)
+            self._settle(passed, made=live is None)
+            if live is not None:
+                return False
+        self._now = end
+        return True
+
+    def take(self, event: simpy.Event, delay: float) -> bool:
+        """Move the clock on to ``event`` and take it off the queue, processed, if it is the
+        next event due within ``delay`` (timeouts nobody waits for aside, as in :meth:`jump`);
+        return whether it did.
+
+        Its callbacks do not run: the caller does at once what they would have done, as the
+        process they would have resumed first (and under the same condition as :meth:`jump`:
+        the caller was resumed by an event with no callbacks after its own). At or before the
+        end: an event due at the very end comes before a timeout the caller would make now.
+        """
+        if delay < 0:
+            raise ValueError(f"negative delay {delay}")
+        passed, live = self._pass_dead(self._now + delay)
+        taken = live is event
+        self._settle(passed, made=taken)
+        if taken:
+            self._now = heapq.heappop(self._queue)[0]
+            event.callbacks = None
+        return taken
+
+    def _pass_dead(self, end: float) -> tuple[list, simpy.Event | None]:
+        """Take the dead timeouts due by ``end`` off the head of the queue; return their
+        entries and the first other event due by then (None if there is none)."""
+        queue = self._queue
+        passed = []
         while queue and queue[0][0] <= end:
             event = queue[0][3]
             if type(event) is not simpy.Timeout or event.callbacks:
-                for entry in passed:  # (a live event comes first: no jump, queue as it was)
-                    heapq.heappush(queue, entry)
-                return False
+                return passed, event
             passed.append(heapq.heappop(queue))
-        for entry in passed:
-            entry[3].callbacks = None
-        self._now = end
-        return True
+        return passed, None
+
+    def _settle(self, passed: list, *, made: bool) -> None:
+        """Mark the dead timeouts of a move that was made processed (they are in the past
+        then); put those of a move refused back in the queue, as it was."""
+        if made:
+            for entry in passed:
+                entry[3].callbacks = None
+        else:
+            for entry in passed:
+                heapq.heappush(self._queue, entry)
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -281,6 +318,8 @@ class ScheduledSession:
         #: answered requests or interventions the policy may use (no limit without a budget)
         self._budget = teaching.budget if self._budgeted else math.inf
         self.pending: _Intervention | None = None
+        #: the teacher's reaction to a wrong move, while it runs (its timeout; see _watch_move)
+        self._reaction: simpy.Timeout | None = None
         self.mailbox = simpy.Store(env)
         self.gone = env.event()
         self.attention_changed = env.event()
@@ -874,6 +913,18 @@ class ScheduledSession:
         # The hot path of anytime teaching: the step passes at once when nothing is due
         # meanwhile, or is one plain timeout (no _wait generator).
         if not (self._jumps and self.env.jump(self.clock.step_s)):
+            # A reaction of the teacher due within the step with nothing before it is the next
+            # event, and its callback (_intervene) would interrupt this step for the take-over.
+            # The robot takes the reaction itself and goes on to the take-over: no interrupt
+            # thrown into the step, no step timeout left dead. Only where _intervene would
+            # interrupt, with the teacher engaged (gone or done, it does not; a reset voids
+            # it, and none runs during a step).
+            reaction = self._reaction
+            if (reaction is not None and self._jumps and self.engaged
+                    and self.env.take(reaction, self.clock.step_s)):
+                self._reaction = None
+                self.pending = reaction.value
+                return (yield from self._take_over(problem))
             try:
                 yield self.env.timeout(self.clock.step_s)
             except simpy.Interrupt as interrupt:
@@ -925,8 +976,10 @@ class ScheduledSession:
         reacted = self.env.timeout(self.teacher.reaction_time(_MOVE, True),
                                    value=_Intervention(self.env.now))
         reacted.callbacks.append(self._intervene)
+        self._reaction = reacted
 
     def _intervene(self, reacted: simpy.Event) -> None:
+        self._reaction = None
         if not self.present:
             return  # the teacher's time ran out while reacting: nothing comes of it
         if self._resetting:

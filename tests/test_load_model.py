@@ -345,12 +345,13 @@ class _CountingPlain(_Counting, simpy.Environment):
 
 
 class _CountingBatch(_Counting, BatchEnvironment):
-    """The batch clock, also counting the jumps made, by the name of the scheduler's function
-    that asked for them."""
+    """The batch clock, also counting the jumps made and the events taken, by the name of the
+    scheduler's function that asked for them."""
 
     def __init__(self) -> None:
         super().__init__()
         self.jumps: collections.Counter[str] = collections.Counter()
+        self.takes: collections.Counter[str] = collections.Counter()
 
     def jump(self, delay: float) -> bool:
         jumped = super().jump(delay)
@@ -358,26 +359,45 @@ class _CountingBatch(_Counting, BatchEnvironment):
             self.jumps[sys._getframe(1).f_code.co_name] += 1
         return jumped
 
+    def take(self, event: simpy.Event, delay: float) -> bool:
+        taken = super().take(event, delay)
+        if taken:
+            self.takes[sys._getframe(1).f_code.co_name] += 1
+        return taken
 
-@pytest.mark.parametrize(("teaching", "gone", "jumps_in"), [
-    ({"timing": Timing.NONE}, None, {"_wait"}),
-    ({"timing": Timing.PRE, "trials": 6}, "trials", {"_wait"}),
-    ({"timing": Timing.PRE, "trials": 300}, "time", {"_wait"}),
-    ({"timing": Timing.PASSIVE, "budget": 40, "trigger": Trigger.EITHER, "patience_s": 2.0},
-     "budget", {"_wait"}),
-    ({"timing": Timing.PASSIVE, "budget": 1000, "trigger": Trigger.LOW_CONFIDENCE,
-      "patience_s": 2.0, "cue": CueKind.AUDIBLE}, "time", {"_wait"}),
-    ({"timing": Timing.ANYTIME, "budget": 60}, "budget", {"_wait", "_anytime_step"}),
-    ({"timing": Timing.ANYTIME, "budget": 1000}, "time", {"_wait", "_anytime_step"}),
+
+#: a distractible person, so that attention changes, lapses, misses and late reactions happen
+#: among the robot's steps
+DISTRACTIBLE = HumanFactors(watch_mean_s=25.0, away_mean_s=15.0, lapse_rate=0.2,
+                            vigilance_drop=0.3)
+
+
+@pytest.mark.parametrize(("human", "teaching", "gone", "jumps_in"), [
+    (DISTRACTIBLE, {"timing": Timing.NONE}, None, {"_wait"}),
+    (DISTRACTIBLE, {"timing": Timing.PRE, "trials": 6}, "trials", {"_wait"}),
+    (DISTRACTIBLE, {"timing": Timing.PRE, "trials": 300}, "time", {"_wait"}),
+    (DISTRACTIBLE, {"timing": Timing.PASSIVE, "budget": 40, "trigger": Trigger.EITHER,
+                    "patience_s": 2.0}, "budget", {"_wait"}),
+    (DISTRACTIBLE, {"timing": Timing.PASSIVE, "budget": 1000, "trigger": Trigger.LOW_CONFIDENCE,
+                    "patience_s": 2.0, "cue": CueKind.AUDIBLE}, "time", {"_wait"}),
+    (DISTRACTIBLE, {"timing": Timing.ANYTIME, "budget": 60}, "budget",
+     {"_wait", "_anytime_step"}),
+    (DISTRACTIBLE, {"timing": Timing.ANYTIME, "budget": 1000}, "time",
+     {"_wait", "_anytime_step"}),
+    # every reaction lands at the very end of the robot's next step, its timeout's time
+    (dataclasses.replace(STEADY, rt_median_s=1.0, move_error_rate=0.1),
+     {"timing": Timing.ANYTIME, "budget": 1000}, "time", {"_wait", "_anytime_step"}),
+    # every reaction outlasts a step, so the teacher may leave on time while one runs
+    (dataclasses.replace(STEADY, rt_median_s=1.5, move_error_rate=0.1),
+     {"timing": Timing.ANYTIME, "budget": 1000}, "time", {"_wait", "_anytime_step"}),
 ], ids=["none", "pre", "pre-out-of-time", "passive", "passive-audible-out-of-time", "anytime",
-        "anytime-out-of-time"])
-def test_waits_passed_at_once_on_the_batch_clock_change_nothing(teaching, gone, jumps_in):
-    """The batch clock lets a wait with nothing due meanwhile pass without an event: every
-    event, time and load is that of the same session on a plain SimPy clock."""
-    # a distractible person, so that attention changes, lapses, misses and late reactions
-    # happen among the robot's steps; the teacher leaves as `gone` says
-    human = HumanFactors(watch_mean_s=25.0, away_mean_s=15.0, lapse_rate=0.2,
-                         vigilance_drop=0.3)
+        "anytime-out-of-time", "anytime-reactions-at-the-step-end",
+        "anytime-reactions-over-a-step"])
+def test_waits_passed_at_once_on_the_batch_clock_change_nothing(human, teaching, gone,
+                                                                 jumps_in):
+    """The batch clock lets a wait with nothing due meanwhile pass without an event, and the
+    robot take the teacher's reaction that would interrupt its step: every event, time and
+    load is that of the same session on a plain SimPy clock."""
     cond = dataclasses.replace(condition("woods2", human, **teaching),
                                clock=ClockConfig(step_s=1.0, reset_s=2.0, available_s=400.0))
     plain, batch = _CountingPlain(), _CountingBatch()
@@ -393,6 +413,11 @@ def test_waits_passed_at_once_on_the_batch_clock_change_nothing(teaching, gone, 
     assert on_batch.load["session_end_s"] > 400.0  # the learner went on after the teacher
     # the waits did pass at once, where the timing waits: fewer events for the same session
     assert set(batch.jumps) == jumps_in and batch.processed < plain.processed
+    # and the reactions that step in were taken by the robot's step, in anytime teaching
+    interventions = on_batch.problems["interventions"].sum()
+    if teaching["timing"] is Timing.ANYTIME:
+        assert interventions > 10 and 0 < batch.takes["_anytime_step"] <= interventions
+    assert set(batch.takes) <= {"_anytime_step"}
 
 
 def _resumes_at(env: simpy.Environment, event: simpy.Event) -> list[float]:
@@ -434,6 +459,25 @@ def test_a_jump_passes_timeouts_nobody_waits_for_but_no_other_event():
         env.run()
     with pytest.raises(ValueError, match="negative delay"):
         env.jump(-1.0)
+
+
+def test_an_event_is_taken_only_when_it_comes_next_within_the_delay():
+    env = BatchEnvironment()
+    dead = env.timeout(1.0)  # nobody waits for it: passed on the way
+    reaction = env.timeout(2.0)
+    reaction.callbacks.append(lambda event: pytest.fail("a taken event's callbacks ran"))
+    assert not env.take(reaction, 1.5) and env.now == 0.0  # (due after the delay's end)
+    assert not dead.processed and env.peek() == 1.0  # (a refusal leaves the queue as it was)
+    assert env.take(reaction, 2.0)  # (due at the very end: still taken)
+    assert env.now == 2.0 and reaction.processed and dead.processed and env.peek() == math.inf
+    env.run()  # (nothing left to run: the taken event's callbacks never run)
+    # a live event before it: not taken, and the dead timeout before that stays queued
+    dead, first, reaction = env.timeout(1.0), env.timeout(2.0), env.timeout(3.0)
+    first.callbacks.append(lambda event: None)
+    assert not env.take(reaction, 5.0) and env.now == 2.0 and not dead.processed
+    assert [entry[3] for entry in sorted(env._queue)] == [dead, first, reaction]
+    with pytest.raises(ValueError, match="negative delay"):
+        env.take(reaction, -1.0)
 
 
 def test_the_load_table_is_re_derived_from_the_written_event_table(tmp_path):
