@@ -123,6 +123,13 @@ FULL_ONLY = frozenset({"step", "problem_end", "mode", "metric"})
 #: misses calibration fits lapses from). At a person's pace these are seconds apart.
 FLUSH_AFTER = frozenset({"taught", "answer", "intervention", "problem_end", "request", "miss",
                          "input", "control"})
+#: Where the columns of events recorded one by one are allocated: the C library's allocator,
+#: not Arrow's default (mimalloc). mimalloc asks for transparent huge pages for its arena, and
+#: on a virtual machine a huge page's first touch can cost some 5 ms (the host backs its 2 MB
+#: there and then); each session's fresh columns then took 8-34 ms instead of a steady 9, the
+#: run-to-run spread of bench_scheduler.py (docs/performance.md). These columns are small and
+#: short-lived, as the allocator expects.
+_COLUMN_POOL = pa.system_memory_pool()
 
 Detail = Literal["full", "interactions"]
 
@@ -354,10 +361,11 @@ class Recorder:
         seq, sim_time, wall_time, step, problem, kind, state, fields = (
             events[slot::_EVENT_SLOTS] for slot in range(_EVENT_SLOTS))
         n = len(seq)
+        pool = _COLUMN_POOL
         columns: dict[str, Any] = {
-            "session": pa.repeat(self.session, n), "seq": seq, "sim_time": sim_time,
-            "wall_time": wall_time, "step": step, "problem": problem, "kind": kind,
-            "state": state}
+            "session": pa.repeat(self.session, n, memory_pool=pool), "seq": seq,
+            "sim_time": sim_time, "wall_time": wall_time, "step": step, "problem": problem,
+            "kind": kind, "state": state}
         # Column by column (pyarrow's from_pylist is some 20x slower on these wide rows): each
         # event fills in its own few fields of columns made empty, and a column no event holds
         # is left null.
@@ -369,8 +377,8 @@ class Recorder:
                 if row:
                     for name, value in row.items():
                         columns[name][i] = value
-        arrays = [pa.array(columns[f.name], f.type) if f.name in columns else pa.nulls(n, f.type)
-                  for f in EVENT_SCHEMA]
+        arrays = [pa.array(columns[f.name], f.type, memory_pool=pool) if f.name in columns
+                  else pa.nulls(n, f.type, memory_pool=pool) for f in EVENT_SCHEMA]
         return pa.RecordBatch.from_arrays(arrays, schema=EVENT_SCHEMA)
 
     def close(self, complete: bool = True) -> None:
