@@ -68,7 +68,8 @@ _ALTERNATION = ((Mode.EXPLORE, "explore"), (Mode.EXPLOIT, "exploit"))
 
 class BatchEnvironment(simpy.Environment):
     """The clock of batch runs: a ``simpy.Environment`` on which a process may let a wait pass
-    at once when nothing else is due before it ends (:meth:`jump`).
+    at once when nothing else is due before it ends (:meth:`jump`), or take the next event due
+    within it and do itself what its callbacks would (:meth:`take`).
 
     A session's own steps are most of its events, and in a batch run most of them have nothing
     else due meanwhile: the robot then goes on without a ``Timeout``, its two heap operations
