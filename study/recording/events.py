@@ -126,9 +126,10 @@ FLUSH_AFTER = frozenset({"taught", "answer", "intervention", "problem_end", "req
 #: Where the columns of events recorded one by one are allocated: the C library's allocator,
 #: not Arrow's default (mimalloc). mimalloc asks for transparent huge pages for its arena, and
 #: on a virtual machine a huge page's first touch can cost some 5 ms (the host backs its 2 MB
-#: there and then); each session's fresh columns then took 8-34 ms instead of a steady 9, the
-#: run-to-run spread of bench_scheduler.py (docs/performance.md). These columns are small and
-#: short-lived, as the allocator expects.
+#: there and then); each session's fresh columns then took 8-26 ms instead of a steady 9-10,
+#: the run-to-run spread of bench_scheduler.py (docs/performance.md). They live as long as the
+#: session's table (some 4 MB for the benchmark's 17,700 events). The compiled steps of full
+#: recordings, columns from NumPy, keep the default pool (not measured to matter).
 _COLUMN_POOL = pa.system_memory_pool()
 
 Detail = Literal["full", "interactions"]
