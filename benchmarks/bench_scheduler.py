@@ -5,10 +5,11 @@ problems. ``bare`` is a plain loop (sense, decide, act, world step, reward). ``s
 SimPy session with a simulated human teacher in anytime teaching who stays available the whole
 run and has budget enough never to run out, so every step is a robot process step on the
 clock (a wait on the batch clock - passed at once when nothing is due meanwhile - the teacher
-judging the move, and now and then an intervention), recorded through the recorder. It is timed whole, as a sweep runs it (``BuiltSession.run``: the clock,
-then the recording closed - its event table made from the rows kept in memory - and the
-session's tables and load); the part on the clock alone is printed beside it, as the figures
-before 2026-12-20 were (they left the closing out). Target: scheduled >= 1/3 of bare.
+judging the move, and now and then an intervention), recorded through the recorder. It is timed
+whole, as a sweep runs it (``BuiltSession.run``: the clock, then the recording closed - its event
+table made from the rows kept in memory - and the session's tables and load); the part on the
+clock alone is printed beside it, as the figures before 2026-12-20 were (they left the closing
+out). Target: scheduled >= 1/3 of bare.
 
 ``taught inline`` is a second reference: the same learner taught by the same simulated person,
 in a plain loop without the scheduler - a wrong move the person notices (judged, lapses and

@@ -918,8 +918,8 @@ class ScheduledSession:
             # event, and its callback (_intervene) would interrupt this step for the take-over.
             # The robot takes the reaction itself and goes on to the take-over: no interrupt
             # thrown into the step, no step timeout left dead. Only where _intervene would
-            # interrupt, with the teacher engaged (gone or done, it does not; a reaction that
-            # lands during a reset it voids, and this is a step, not a reset).
+            # interrupt: with the teacher engaged (for one gone or out of budget it does not),
+            # and not in a reset (a reaction landing in one is voided; this is a step).
             reaction = self._reaction
             if (reaction is not None and self._jumps and self.engaged
                     and self.env.take(reaction, self.clock.step_s)):
