@@ -208,6 +208,10 @@ class _Intervention:
     seen: float
     action: int | None = None
     """A live person's own move (a simulated teacher's is asked for at take-over)."""
+    problem: int | None = None
+    """The problem of the move a simulated teacher judged wrong: a reaction that lands in
+    another comes to nothing (a live person's move interrupts at once, in the problem it
+    meets)."""
 
 
 @dataclass
@@ -919,9 +923,11 @@ class ScheduledSession:
             # The robot takes the reaction itself and goes on to the take-over: no interrupt
             # thrown into the step, no step timeout left dead. Only where _intervene would
             # interrupt: with the teacher engaged (for one gone or out of budget it does not),
-            # and not in a reset (a reaction landing in one is voided; this is a step).
+            # for a move of this problem, and not in a reset (a reaction landing in one, or in
+            # a later problem, is voided; this is a step).
             reaction = self._reaction
             if (reaction is not None and self._jumps and self.engaged
+                    and reaction.value.problem == self.recorder.problem
                     and self.env.take(reaction, self.clock.step_s)):
                 self._reaction = None
                 self.pending = reaction.value
@@ -975,7 +981,8 @@ class ScheduledSession:
         self._busy(_RESPONDING)
         # The reaction time runs as one timeout whose callback steps in (no process needed).
         reacted = self.env.timeout(self.teacher.reaction_time(_MOVE, True),
-                                   value=_Intervention(self.env.now))
+                                   value=_Intervention(self.env.now,
+                                                       problem=self.recorder.problem))
         reacted.callbacks.append(self._intervene)
         self._reaction = reacted
 
@@ -983,10 +990,11 @@ class ScheduledSession:
         self._reaction = None
         if not self.present:
             return  # the teacher's time ran out while reacting: nothing comes of it
-        if self._resetting:
-            # The problem of the wrong move is over: nothing is left to correct.
+        if self._resetting or reacted.value.problem != self.recorder.problem:
+            # The problem of the wrong move is over (the robot resets for the next one, or
+            # is in it already): nothing is left to correct.
             self.recorder.emit("input", action=None, detail="void")
-            self._busy(_WAITING)
+            self._busy(_WAITING if self._resetting else None)
         elif self.engaged and self.robot is not None and self.robot.is_alive:
             self.robot.interrupt(reacted.value)
         else:

@@ -760,19 +760,23 @@ def test_the_running_load_ends_where_the_load_table_does(one_cell):
     assert load.load_index < 0.2
 
 
-def test_an_intervention_whose_problem_ended_meanwhile_comes_to_nothing(tmp_path):
+@pytest.mark.parametrize("reset_s", [2.0, 0.0])
+def test_an_intervention_whose_problem_ended_meanwhile_comes_to_nothing(tmp_path, reset_s):
     # The teacher reacts so slowly that the robot finds the food (the problem ends) before
-    # the intervention lands: one landing during the reset is void, and the next problem is
-    # not taught. Where a reaction lands depends on the drawn moves, so several seeds are run
-    # (at least one must land in a reset; in seeds 16 and 19 a reaction outlives the
-    # teacher's time); every one accounts for each reaction it started.
+    # the intervention lands: one landing during the reset, or in a later problem, is void,
+    # and the later problem is not taught by it. Where a reaction lands depends on the drawn
+    # moves, so several seeds are run (voids must come; in some seeds a reaction outlives the
+    # teacher's time); every one accounts for each reaction it started. Without a reset no
+    # reaction can land in one: all voids are in later problems.
     path = tmp_path / "corridor.txt"
     path.write_text(CORRIDOR)
     slow = dataclasses.replace(STEADY, rt_median_s=30.0)
     voids = 0
     for seed in range(20):
-        built = build_session(condition(str(path), slow, timing=Timing.ANYTIME, budget=5), 0,
-                              run_seed=seed, problems=30)
+        cond = dataclasses.replace(
+            condition(str(path), slow, timing=Timing.ANYTIME, budget=5),
+            clock=dataclasses.replace(CLOCK, reset_s=reset_s))
+        built = build_session(cond, 0, run_seed=seed, problems=30)
         built.scheduler.run()
         events = built.result().events.to_pandas()
         void = events[(events["kind"] == "input") & (events["detail"] == "void")]
@@ -780,6 +784,14 @@ def test_an_intervention_whose_problem_ended_meanwhile_comes_to_nothing(tmp_path
         states = events[events["kind"] == "teacher_state"]
         responding = states.loc[states["state"] == "responding", "seq"]
         interventions = events.loc[events["kind"] == "intervention", "seq"]
+        # each intervention takes over a step of the problem its reaction began in; each void
+        # comes in a later one (a reset is stamped with the problem it starts)
+        began_in = events.set_index("seq")["problem"]
+        for seq, ended_as in [*((s, "intervention") for s in interventions),
+                              *((s, "void") for s in void["seq"])]:
+            reaction = responding[responding < seq].iloc[-1]
+            same = began_in[seq] == began_in[reaction]
+            assert same == (ended_as == "intervention"), (seed, seq, ended_as)
         gone = events.loc[events["kind"] == "teacher_gone", "seq"].iloc[0]
         for seq in void["seq"]:
             # nothing of the next problem is taught by it: a later intervention needs a
