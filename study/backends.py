@@ -216,6 +216,13 @@ def _dask(spec: BackendSpec) -> Iterator[Backend]:
         raise StudyError(f"{spec.cluster_option}: Dask is not installed here; install the "
                          f"cluster extra: pip install 'ics-study[cluster]'") from None
     cluster = None
+    # The sweep says itself what went wrong (a lost scheduler, a session's error): Dask's own
+    # client-side notes below ERROR - some with tracebacks, from its event loop's thread, e.g.
+    # "Batched Comm Closed" as the scheduler goes - would come before that one line. (A local
+    # cluster's silence_logs does the same for its process.) Put back after a sweep that ends
+    # normally; one that stops early is quieted further (_quiet_dask) until the process ends.
+    levels = _dask_log_levels(logging.ERROR)
+    ended = False
     try:
         if spec.cluster == LOCAL:
             _check_spawn_guard("a local Dask cluster")
@@ -258,22 +265,36 @@ def _dask(spec: BackendSpec) -> Iterator[Backend]:
             except BaseException:
                 _quiet_dask()
                 raise
+        ended = True
     finally:
         if cluster is not None:
             cluster.close()
+        if ended:  # (after the local cluster's close, which it would log)
+            for logger_name, level in levels.items():
+                logging.getLogger(logger_name).setLevel(level)
+
+
+def _dask_log_levels(level: int) -> dict[str, int]:
+    """Set the level of Dask's loggers (and of tornado's and asyncio's, which its event loop
+    logs through) to at least ``level``; return the levels they had."""
+    # Every logger of theirs, not only the top ones: Dask's logging config gives some children
+    # levels of their own (tornado.application: error), which a parent's level does not reach.
+    families = ("distributed", "tornado", "asyncio")
+    names = [name for name in list(logging.root.manager.loggerDict)
+             if name.split(".")[0] in families]
+    previous = {}
+    for name in {*families, *names}:
+        logger = logging.getLogger(name)
+        previous[name] = logger.level
+        logger.setLevel(max(logger.level, level))
+    return previous
 
 
 def _quiet_dask() -> None:
     """The sweep stops early (Ctrl-C, a failure) and says so itself: closing the client with
     results still on the way makes Dask's event loop log closed-stream tracebacks (through
     tornado's logger, from its own thread), which would bury that message."""
-    # Every logger of theirs, not only the top ones: Dask's logging config gives some children
-    # levels of their own (tornado.application: error), which a parent's level does not reach.
-    families = ("distributed", "tornado", "asyncio")
-    names = [name for name in list(logging.root.manager.loggerDict)
-             if name.split(".")[0] in families]
-    for name in {*families, *names}:
-        logging.getLogger(name).setLevel(logging.CRITICAL)
+    _dask_log_levels(logging.CRITICAL)
     # A Future of the closed client may be collected at exit and fail in its __del__
     # ('Future' object has no attribute '_client'): printed by Python itself as an ignored
     # exception with its traceback (seen once under load), under the sweep's message. Only

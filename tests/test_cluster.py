@@ -270,6 +270,47 @@ def test_a_scheduler_lost_mid_sweep_stops_it_in_one_line_and_a_resume_finishes_i
     assert_same_tables(folder, expected)
 
 
+def test_dask_notes_below_error_stay_out_of_a_sweeps_output(cluster):
+    # As the scheduler goes, Dask's client logs the closed stream ("Batched Comm Closed",
+    # INFO, with its traceback, from its event loop's thread): once in a full test run it came
+    # before the lost-scheduler test's one line. While a sweep's backend is open such notes
+    # are not let through, errors are; after a sweep that ended, Dask's levels are as they
+    # were.
+    import logging
+
+    from study.backends import open_backend
+
+    names = ("distributed", "distributed.batched", "distributed.client", "tornado")
+    kept = {name: logging.getLogger(name).level for name in names}
+    printed: list[str] = []  # (what Dask's own stderr handler would print)
+    catch = logging.Handler()
+    catch.emit = lambda record: printed.append(record.getMessage())
+    batched, client = logging.getLogger("distributed.batched"), logging.getLogger(
+        "distributed.client")
+    try:
+        # (Dask's own levels: a local cluster or a quieted stop earlier in this process
+        # raises them for good)
+        levels = {"distributed": logging.INFO, "distributed.batched": logging.NOTSET,
+                  "distributed.client": logging.WARNING, "tornado": logging.CRITICAL}
+        for name, level in levels.items():
+            logging.getLogger(name).setLevel(level)
+        for logger in (batched, client):
+            logger.addHandler(catch)
+        with open_backend(BackendSpec(cluster=cluster)):
+            batched.info("Batched Comm Closed during the sweep")
+            client.warning("a Dask warning during the sweep")
+            client.error("a Dask error during the sweep")
+        assert printed == ["a Dask error during the sweep"]
+        assert {name: logging.getLogger(name).level for name in names} == levels
+        batched.info("Batched Comm Closed after the sweep")
+        assert printed[-1] == "Batched Comm Closed after the sweep"
+    finally:
+        for logger in (batched, client):
+            logger.removeHandler(catch)
+        for name, level in kept.items():
+            logging.getLogger(name).setLevel(level)
+
+
 def test_a_local_dask_cluster_runs_the_same_sweep(reference, tmp_path):
     result = run_protocol(small_protocol(), run_dir=tmp_path / "local", cluster="local",
                           workers=2, progress=False)
