@@ -922,12 +922,10 @@ class ScheduledSession:
             # event, and its callback (_intervene) would interrupt this step for the take-over.
             # The robot takes the reaction itself and goes on to the take-over: no interrupt
             # thrown into the step, no step timeout left dead. Only where _intervene would
-            # interrupt: with the teacher engaged (for one gone or out of budget it does not),
-            # for a move of this problem, and not in a reset (a reaction landing in one, or in
-            # a later problem, is voided; this is a step).
+            # interrupt: the teacher engaged, the reaction in its move's problem.
             reaction = self._reaction
             if (reaction is not None and self._jumps and self.engaged
-                    and reaction.value.problem == self.recorder.problem
+                    and self._in_its_problem(reaction.value)
                     and self.env.take(reaction, self.clock.step_s)):
                 self._reaction = None
                 self.pending = reaction.value
@@ -946,6 +944,11 @@ class ScheduledSession:
         if not (terminated or truncated):  # a move that ended its problem is not judged
             self._watch_move(cell, action)
         return terminated, truncated
+
+    def _in_its_problem(self, intervention: _Intervention) -> bool:
+        """Whether a simulated teacher's reaction lands in the problem of the move it
+        corrects: not in the reset after it, nor in a later problem."""
+        return not self._resetting and intervention.problem == self.recorder.problem
 
     def _take_over(self, problem: int):
         """An intervention acts on the state it finds: the robot's current, sensed cell."""
@@ -990,7 +993,7 @@ class ScheduledSession:
         self._reaction = None
         if not self.present:
             return  # the teacher's time ran out while reacting: nothing comes of it
-        if self._resetting or reacted.value.problem != self.recorder.problem:
+        if not self._in_its_problem(reacted.value):
             # The problem of the wrong move is over (the robot resets for the next one, or
             # is in it already): nothing is left to correct.
             self.recorder.emit("input", action=None, detail="void")
